@@ -1,0 +1,28 @@
+# Two entry points for a fresh machine: `make demo` and `make test`. Both create .venv.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: install demo test bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# One oracle episode, shown live in Meshcat and saved to out/pick_to_bin.html.
+demo: $(STAMP)
+	$(BIN)/pick-to-bin --predictor oracle --episodes 1 --seed 0 --html out/pick_to_bin.html --json out/pick_to_bin.json
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python bench/bench_pick_to_bin.py --episodes 50
+
+clean:
+	rm -rf $(VENV) out

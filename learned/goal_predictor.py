@@ -1,0 +1,96 @@
+"""The one interface every goal predictor implements, and the registry that names them.
+
+A predictor sees what a robot would: the robot camera's first colour and depth frame, its
+calibration, and (for the learned methods) the demonstration. `oracle` and `random` also read
+scene facts marked as privileged, which a real robot would not have.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import importlib
+from typing import Callable
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class GoalQuery:
+    rgb: np.ndarray  # H x W x 3, uint8
+    depth: np.ndarray  # H x W, float32 metres
+    K: np.ndarray  # 3 x 3 intrinsics of the robot camera
+    X_WC: np.ndarray  # 4 x 4 pose of the robot camera in the world
+    demonstration: object | None = None
+    # Privileged scene facts, for the oracle and random baselines only.
+    privileged_target_W: np.ndarray | None = None
+    privileged_bin_centres_W: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:
+            raise ValueError(f"rgb must be H x W x 3 uint8, got {self.rgb.shape} {self.rgb.dtype}")
+        if self.depth.shape != self.rgb.shape[:2]:
+            raise ValueError(f"depth must be {self.rgb.shape[:2]}, got {self.depth.shape}")
+        if np.shape(self.K) != (3, 3) or np.shape(self.X_WC) != (4, 4):
+            raise ValueError("K must be 3 x 3 and X_WC 4 x 4")
+
+
+@dataclasses.dataclass
+class GoalPrediction:
+    position_W: np.ndarray  # the place target: centre of the chosen bin's top, world frame
+    head: str  # which output produced it ("oracle", "F", "C", ...)
+    heatmap: np.ndarray | None = None  # M x M scores over the image grid, if the method has one
+
+
+class GoalPredictor(abc.ABC):
+    name: str = "unnamed"
+
+    def adapt(self, demonstration) -> None:
+        """Adapts to one demonstration; methods without adaptation ignore it."""
+
+    @abc.abstractmethod
+    def predict(self, query: GoalQuery) -> GoalPrediction:
+        ...
+
+
+_REGISTRY: dict[str, Callable[..., GoalPredictor]] = {}
+
+
+def register_goal_predictor(name: str):
+    def decorator(factory):
+        if name in _REGISTRY:
+            raise ValueError(f"goal predictor '{name}' is registered twice")
+        _REGISTRY[name] = factory
+        factory.name = name
+        return factory
+
+    return decorator
+
+
+def available_goal_predictors() -> list[str]:
+    _import_builtin_predictors()
+    return sorted(_REGISTRY)
+
+
+def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
+    """A predictor by registry name, or an outside one given as 'module:Class'."""
+    _import_builtin_predictors()
+    if ":" in name:
+        module_name, _, class_name = name.partition(":")
+        try:
+            factory = getattr(importlib.import_module(module_name), class_name)
+        except (ImportError, AttributeError) as error:
+            raise ValueError(f"cannot load goal predictor '{name}': {error}") from None
+        predictor = factory(**kwargs)
+        if not isinstance(predictor, GoalPredictor):
+            raise ValueError(f"'{name}' is not a GoalPredictor")
+        return predictor
+    if name not in _REGISTRY:
+        raise ValueError(
+            f"unknown goal predictor '{name}'; known: {', '.join(sorted(_REGISTRY))}"
+        )
+    return _REGISTRY[name](**kwargs)
+
+
+def _import_builtin_predictors() -> None:
+    importlib.import_module("learned.baselines")

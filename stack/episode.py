@@ -1,0 +1,159 @@
+"""One pick-to-bin episode: look, predict the goal, plan, execute physically, judge."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from learned.goal_predictor import GoalPredictor, GoalQuery
+from planner.limits import JointLimits, joint_limits_from_plant
+from planner.pick_place import PickPlaceOptions, PickPlaceRequest, plan_pick_and_place
+from stack.camera import camera_intrinsics, camera_pose
+from stack.meshcat_view import draw_goal, draw_plan
+from stack.planning_worlds import build_planning_world
+from stack.scenario import Scenario
+from stack.scene import loose_object_resting_pose
+from stack.station import DEFAULT_TIME_STEP, build_station, set_initial_state
+from stack.success import judge_placement
+from stack.timeline import build_timeline
+
+# URDFs carry no acceleration limits. These are the planner's, with velocities at 60% of the
+# URDF's, so that the held object rides without slipping.
+ARM_ACCELERATION_LIMITS = np.full(6, 3.0)
+VELOCITY_SCALE = 0.6
+# Goals outside this box (world, metres) are refused before planning.
+WORKSPACE_LOWER = np.array([-0.2, -0.8, 0.0])
+WORKSPACE_UPPER = np.array([0.9, 0.8, 0.4])
+
+
+@dataclasses.dataclass
+class EpisodeResult:
+    seed: int
+    predictor: str
+    target_bin: int
+    goal_W: list[float] | None
+    success: bool
+    failure_reason: str | None
+    planning_time_s: float
+    planning_setup_time_s: float
+    simulated_time_s: float
+    simulation_wall_time_s: float
+    wall_time_s: float
+
+    @property
+    def real_time_factor(self) -> float:
+        if self.simulation_wall_time_s <= 0:
+            return 0.0
+        return self.simulated_time_s / self.simulation_wall_time_s
+
+
+def planner_limits(world) -> JointLimits:
+    return joint_limits_from_plant(world.plant, ARM_ACCELERATION_LIMITS).scaled(VELOCITY_SCALE, 1.0)
+
+
+def render_query(station, context, scenario: Scenario) -> GoalQuery:
+    camera_context = station.camera.GetMyContextFromRoot(context)
+    rgb = np.array(station.camera.color_image_output_port().Eval(camera_context).data)[:, :, :3]
+    depth = np.array(station.camera.depth_image_32F_output_port().Eval(camera_context).data)[:, :, 0]
+    bins = np.array([[b.x, b.y, b.height] for b in scenario.bins])
+    return GoalQuery(
+        rgb=np.ascontiguousarray(rgb, dtype=np.uint8),
+        depth=depth.astype(np.float32),
+        K=camera_intrinsics(scenario.camera).K,
+        X_WC=camera_pose(scenario.camera),
+        privileged_target_W=bins[scenario.target_bin],
+        privileged_bin_centres_W=bins,
+    )
+
+
+def validate_goal(goal_W) -> str | None:
+    goal_W = np.asarray(goal_W, dtype=float)
+    if goal_W.shape != (3,):
+        return f"goal must be 3 numbers, got shape {goal_W.shape}"
+    if not np.all(np.isfinite(goal_W)):
+        return f"goal is not finite: {goal_W.tolist()}"
+    if np.any(goal_W < WORKSPACE_LOWER) or np.any(goal_W > WORKSPACE_UPPER):
+        return f"goal {np.round(goal_W, 3).tolist()} is outside the workspace"
+    return None
+
+
+def run_episode(
+    scenario: Scenario,
+    predictor: GoalPredictor,
+    meshcat=None,
+    time_step: float = DEFAULT_TIME_STEP,
+    options: PickPlaceOptions = PickPlaceOptions(),
+) -> EpisodeResult:
+    wall_start = time.perf_counter()
+    station = build_station(scenario, meshcat, time_step)
+    context = station.diagram.CreateDefaultContext()
+    set_initial_state(station, context, scenario)
+    target_W = np.array([scenario.target.x, scenario.target.y, scenario.target.height])
+
+    def finish(goal, success, reason, planning=0.0, setup=0.0, simulated=0.0, sim_wall=0.0):
+        return EpisodeResult(
+            seed=scenario.seed, predictor=predictor.name, target_bin=scenario.target_bin,
+            goal_W=None if goal is None else np.asarray(goal, dtype=float).tolist(),
+            success=success, failure_reason=reason, planning_time_s=planning,
+            planning_setup_time_s=setup, simulated_time_s=simulated,
+            simulation_wall_time_s=sim_wall, wall_time_s=time.perf_counter() - wall_start,
+        )
+
+    prediction = predictor.predict(render_query(station, context, scenario))
+    goal_W = np.asarray(prediction.position_W, dtype=float)
+    problem = validate_goal(goal_W)
+    if problem:
+        return finish(goal_W if goal_W.shape == (3,) else None, False, "invalid_goal: " + problem)
+
+    setup_start = time.perf_counter()
+    approach_world = build_planning_world(scenario)
+    setup_time = time.perf_counter() - setup_start
+    request = PickPlaceRequest(
+        q_start=np.asarray(scenario.ur5_initial_positions, dtype=float),
+        X_WO=loose_object_resting_pose(scenario.object),
+        object_height=scenario.object.size[2],
+        object_yaw=scenario.object.yaw,
+        goal_W=goal_W,
+    )
+    carry_worlds = []
+
+    def make_carry_world(X_GO):
+        carry_worlds.append(build_planning_world(scenario, X_GO))
+        return carry_worlds[-1]
+
+    plan = plan_pick_and_place(
+        approach_world, make_carry_world, request, planner_limits(approach_world), options
+    )
+    setup_time += plan.timings_s["carry_world"]
+    planning_time = plan.timings_s["ik"] + plan.timings_s["trajopt"] + plan.timings_s["check"]
+    if meshcat is not None:
+        draw_goal(meshcat, goal_W, target_W)
+    if not plan.success:
+        return finish(goal_W, False, str(plan.failure), planning_time, setup_time)
+    if meshcat is not None:
+        draw_plan(meshcat, plan, {"approach": approach_world, "carry": carry_worlds[-1]})
+
+    timeline = build_timeline(plan)
+    station.arm_source.UpdateTrajectory(timeline.arm)
+    station.gripper_source.UpdateTrajectory(timeline.gripper)
+    simulator = Simulator(station.diagram, context)
+    simulator.Initialize()
+    if station.visualizer is not None:
+        station.visualizer.StartRecording()
+    sim_start = time.perf_counter()
+    simulator.AdvanceTo(timeline.end_time)
+    sim_wall = time.perf_counter() - sim_start
+    if station.visualizer is not None:
+        station.visualizer.StopRecording()
+        station.visualizer.PublishRecording()
+
+    plant_context = station.plant.GetMyContextFromRoot(context)
+    X_WO = station.plant.EvalBodyPoseInWorld(plant_context, station.object_body)
+    speed = np.linalg.norm(
+        station.plant.EvalBodySpatialVelocityInWorld(plant_context, station.object_body).translational()
+    )
+    success, reason = judge_placement(scenario, X_WO.translation(), speed)
+    return finish(goal_W, success, reason, planning_time, setup_time, timeline.end_time, sim_wall)

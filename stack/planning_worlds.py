@@ -1,0 +1,82 @@
+"""The planner's views of a scene: the arm (fingers welded open) among welded obstacles,
+with the object to move either on the table ("approach") or in the hand ("carry")."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+from pydrake.math import RigidTransform
+from pydrake.planning import RobotDiagramBuilder
+
+from planner.world import PlanningWorld
+from stack.scenario import Scenario
+from stack.scene import (
+    add_loose_object,
+    add_robot,
+    add_static_scene,
+    filter_robot_self_collisions,
+    loose_object_resting_pose,
+)
+
+
+# The URDF allows +-2 pi on most joints, so IK could wander to an equivalent configuration
+# two turns away or flip the elbow under the table. The planner keeps to one branch: shoulder
+# above the table, elbow up, as the home configuration is.
+UR5_PLANNING_POSITION_LIMITS = {
+    "shoulder_pan_joint": (-math.pi, math.pi),
+    "shoulder_lift_joint": (-math.pi, 0.0),
+    "elbow_joint": (0.0, math.pi),
+    "wrist_1_joint": (-2 * math.pi, math.pi / 2),
+    "wrist_2_joint": (-math.pi, 0.0),
+    "wrist_3_joint": (-math.pi, math.pi),
+}
+
+
+def build_planning_world(scenario: Scenario, X_GO: RigidTransform | None = None) -> PlanningWorld:
+    """With X_GO the object rides in the hand at X_GO; otherwise it stands where it starts.
+
+    Distractors are welded where they stand: the planner treats them as obstacles.
+    """
+    builder = RobotDiagramBuilder(time_step=0.0)
+    plant, scene_graph = builder.plant(), builder.scene_graph()
+    models = add_robot(plant, fingers_welded_open=True)
+    for joint_name, (lower, upper) in UR5_PLANNING_POSITION_LIMITS.items():
+        joint = plant.GetJointByName(joint_name, models.ur5)
+        joint.set_position_limits(
+            np.maximum([lower], joint.position_lower_limits()),
+            np.minimum([upper], joint.position_upper_limits()),
+        )
+    add_static_scene(plant, scenario)
+    for index, spec in enumerate(scenario.distractors):
+        add_loose_object(
+            plant, spec, f"distractor{index}", weld_to=plant.world_frame(),
+            X_FO=loose_object_resting_pose(spec),
+        )
+    tcp_frame = plant.GetFrameByName("tcp", models.gripper)
+    if X_GO is None:
+        held = None
+        add_loose_object(
+            plant, scenario.object, "object", weld_to=plant.world_frame(),
+            X_FO=loose_object_resting_pose(scenario.object),
+        )
+    else:
+        held = add_loose_object(plant, scenario.object, "object", weld_to=tcp_frame, X_FO=X_GO)
+    plant.Finalize()
+    filter_robot_self_collisions(plant, scene_graph, models)
+    if held is not None:
+        # The held object leaves the table at the lift's first instant; its clearance to the
+        # bins and distractors is still checked all the way.
+        table = GeometrySet(
+            [g for g in plant.GetCollisionGeometriesForBody(plant.world_body())
+             if scene_graph.model_inspector().GetName(g) == "table"]
+        )
+        scene_graph.collision_filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeBetween(
+                GeometrySet(plant.GetCollisionGeometriesForBody(held)), table
+            )
+        )
+    diagram = builder.Build()
+    return PlanningWorld(diagram, plant, diagram.CreateDefaultContext(), tcp_frame)

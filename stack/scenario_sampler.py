@@ -1,0 +1,120 @@
+"""Seeded random scenes: 3-5 bins and 6-10 distractors in all (the bins other than the
+target count as distractors), no overlaps, every bin inside the robot camera's view and
+inside the arm's top-down reach.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import math
+
+import numpy as np
+
+from perception.camera_model import points_in_view
+from stack.camera import camera_intrinsics, camera_pose
+from stack.scenario import (
+    BinSpec,
+    LooseObjectSpec,
+    Scenario,
+    bin_footprint,
+    object_footprint,
+    polygons_overlap,
+)
+
+# Radial band (from the UR5's base axis) in which the arm reaches top-down over a bin's rim
+# with the object in hand, and the bearing band in front of the robot.
+REACH_RADIUS = (0.36, 0.64)
+OBJECT_RADIUS = (0.30, 0.55)
+BEARING = (-math.radians(75), math.radians(75))
+# Clear space around the object to move, so open fingers (10 cm gap, 1.6 cm thick) fit.
+OBJECT_CLEARANCE = 0.06
+ITEM_CLEARANCE = 0.02
+_MAX_TRIES = 200
+_MAX_LAYOUTS = 20
+
+
+class SamplingError(RuntimeError):
+    pass
+
+
+def sample_scenario(
+    seed: int,
+    num_bins: int | None = None,
+    num_distractors: int | None = None,
+) -> Scenario:
+    rng = np.random.default_rng(seed)
+    num_bins = int(rng.integers(3, 6)) if num_bins is None else num_bins
+    num_distractors = int(rng.integers(6, 11)) if num_distractors is None else num_distractors
+    # A crowded layout can dead-end; start the layout over, from the same generator.
+    for _ in range(_MAX_LAYOUTS):
+        try:
+            return _sample_layout(rng, seed, num_bins, num_distractors)
+        except SamplingError:
+            continue
+    raise SamplingError(f"seed {seed}: found no layout for {num_bins} bins and {num_distractors} distractors")
+
+
+def _sample_layout(rng, seed: int, num_bins: int, num_distractors: int) -> Scenario:
+    num_loose = max(num_distractors - (num_bins - 1), 0)
+    scenario = Scenario(seed=seed)
+    intrinsics, X_WC = camera_intrinsics(scenario.camera), camera_pose(scenario.camera)
+    hues = (rng.uniform() + np.arange(num_bins) / num_bins) % 1.0
+    footprints: list[np.ndarray] = []
+    for index in range(num_bins):
+        rgba = list(colorsys.hsv_to_rgb(hues[index], rng.uniform(0.6, 0.95), rng.uniform(0.55, 0.9)))
+        for _ in range(_MAX_TRIES):
+            x, y = _sample_in_band(rng, REACH_RADIUS)
+            candidate = BinSpec(
+                name=f"bin{index}", x=x, y=y, yaw=float(rng.uniform(-math.pi, math.pi)),
+                rgba=rgba + [1.0],
+            )
+            corners = bin_footprint(candidate)
+            rim = np.column_stack([corners, np.full(4, candidate.height)])
+            if _is_free(bin_footprint(candidate, ITEM_CLEARANCE), footprints) and (
+                np.all(np.hypot(corners[:, 0], corners[:, 1]) > 0.22)
+                and points_in_view(intrinsics, X_WC, rim, margin_px=4)
+            ):
+                scenario.bins.append(candidate)
+                footprints.append(bin_footprint(candidate, ITEM_CLEARANCE))
+                break
+        else:
+            raise SamplingError(f"seed {seed}: no room for bin {index}")
+    scenario.target_bin = int(rng.integers(num_bins))
+    scenario.object = _place_loose(
+        rng, footprints, "object", "box", [0.045, 0.045, 0.06], [0.95, 0.85, 0.1, 1.0],
+        OBJECT_RADIUS, OBJECT_CLEARANCE,
+    )
+    for index in range(num_loose):
+        shape = "box" if rng.uniform() < 0.6 else "cylinder"
+        side = float(rng.uniform(0.03, 0.06))
+        size = [side, float(rng.uniform(0.03, 0.06)) if shape == "box" else side,
+                float(rng.uniform(0.03, 0.07))]
+        rgba = list(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.3, 0.9), rng.uniform(0.4, 0.9)))
+        scenario.distractors.append(
+            _place_loose(rng, footprints, f"distractor{index}", shape, size, rgba + [1.0],
+                         (0.25, 0.75), ITEM_CLEARANCE)
+        )
+    return scenario
+
+
+def _sample_in_band(rng, radius_band) -> tuple[float, float]:
+    radius = rng.uniform(*radius_band)
+    bearing = rng.uniform(*BEARING)
+    return float(radius * math.cos(bearing)), float(radius * math.sin(bearing))
+
+
+def _is_free(footprint: np.ndarray, footprints: list[np.ndarray]) -> bool:
+    return not any(polygons_overlap(footprint, other) for other in footprints)
+
+
+def _place_loose(rng, footprints, name, shape, size, rgba, radius_band, clearance) -> LooseObjectSpec:
+    for _ in range(_MAX_TRIES):
+        x, y = _sample_in_band(rng, radius_band)
+        spec = LooseObjectSpec(
+            name=name, shape=shape, size=size, x=x, y=y,
+            yaw=float(rng.uniform(-math.pi, math.pi)), rgba=rgba,
+        )
+        if _is_free(object_footprint(spec, clearance), footprints):
+            footprints.append(object_footprint(spec, max(clearance, ITEM_CLEARANCE)))
+            return spec
+    raise SamplingError(f"no room for {name}")
