@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 # Fingertips stay this far above the table at the grasp (the planner keeps 1 cm clearance).

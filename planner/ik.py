@@ -17,7 +17,7 @@ class IkOptions:
     position_tolerance: float = 1e-3
     orientation_tolerance: float = 1e-3
     min_distance: float = 0.01
-    influence_distance: float = 0.05
+    influence_distance: float = 0.03
     # Weight of staying near the seed: keeps consecutive solutions on one IK branch.
     seed_cost_weight: float = 1.0
 

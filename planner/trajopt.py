@@ -21,8 +21,8 @@ class SegmentOptions:
     num_control_points: int = 10
     spline_order: int = 4
     min_distance: float = 0.01
-    influence_distance: float = 0.05
-    num_collision_samples: int = 25
+    influence_distance: float = 0.03
+    num_collision_samples: int = 20
     min_duration: float = 0.2
     max_duration: float = 8.0
     duration_cost: float = 1.0

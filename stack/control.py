@@ -3,7 +3,6 @@ desired states from trajectory sources, plus gravity compensation for the arm.""
 
 from __future__ import annotations
 
-import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import PdControllerGains
 from pydrake.systems.framework import BasicVector, LeafSystem

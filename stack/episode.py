@@ -17,7 +17,7 @@ from stack.planning_worlds import build_planning_world
 from stack.scenario import Scenario
 from stack.scene import loose_object_resting_pose
 from stack.station import DEFAULT_TIME_STEP, build_station, set_initial_state
-from stack.success import judge_placement
+from stack.success import RESTING_SPEED, judge_placement
 from stack.timeline import build_timeline
 
 # URDFs carry no acceleration limits. These are the planner's, with velocities at 60% of the
@@ -27,6 +27,7 @@ VELOCITY_SCALE = 0.6
 # Goals outside this box (world, metres) are refused before planning.
 WORKSPACE_LOWER = np.array([-0.2, -0.8, 0.0])
 WORKSPACE_UPPER = np.array([0.9, 0.8, 0.4])
+MAX_EXTRA_SETTLE_TIME = 2.0
 
 
 @dataclasses.dataclass
@@ -145,6 +146,12 @@ def run_episode(
         station.visualizer.StartRecording()
     sim_start = time.perf_counter()
     simulator.AdvanceTo(timeline.end_time)
+    # A dropped object may still roll or slide: give it up to MAX_EXTRA_SETTLE_TIME to rest.
+    while (
+        object_speed(station, context) > RESTING_SPEED
+        and context.get_time() < timeline.end_time + MAX_EXTRA_SETTLE_TIME
+    ):
+        simulator.AdvanceTo(context.get_time() + 0.25)
     sim_wall = time.perf_counter() - sim_start
     if station.visualizer is not None:
         station.visualizer.StopRecording()
@@ -152,8 +159,11 @@ def run_episode(
 
     plant_context = station.plant.GetMyContextFromRoot(context)
     X_WO = station.plant.EvalBodyPoseInWorld(plant_context, station.object_body)
-    speed = np.linalg.norm(
-        station.plant.EvalBodySpatialVelocityInWorld(plant_context, station.object_body).translational()
-    )
-    success, reason = judge_placement(scenario, X_WO.translation(), speed)
-    return finish(goal_W, success, reason, planning_time, setup_time, timeline.end_time, sim_wall)
+    success, reason = judge_placement(scenario, X_WO.translation(), object_speed(station, context))
+    return finish(goal_W, success, reason, planning_time, setup_time, context.get_time(), sim_wall)
+
+
+def object_speed(station, context) -> float:
+    plant_context = station.plant.GetMyContextFromRoot(context)
+    velocity = station.plant.EvalBodySpatialVelocityInWorld(plant_context, station.object_body)
+    return float(np.linalg.norm(velocity.translational()))

@@ -5,7 +5,7 @@ World frame W: origin at the UR5's base on the table top (z = 0), x pointing awa
 robot over the table.
 """
 
-from __future__ import annotations
+# No `from __future__ import annotations`: yaml_load_typed reads the field types at run time.
 
 import dataclasses
 import math

@@ -1,0 +1,61 @@
+"""Benchmark of the pick-to-bin stack with the oracle goal: planning time per episode,
+real-time factor with the camera on, success over N seeded episodes. Prints JSON.
+
+    .venv/bin/python bench/bench_pick_to_bin.py --episodes 50 --seed 1000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from tqdm import tqdm  # noqa: E402
+
+from learned.goal_predictor import make_goal_predictor  # noqa: E402
+from stack.cli_pick_to_bin import summarize  # noqa: E402
+from stack.episode import run_episode  # noqa: E402
+from stack.scenario_sampler import sample_scenario  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--predictor", default="oracle")
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    predictor = make_goal_predictor(args.predictor)
+    results = []
+    start = time.perf_counter()
+    for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="episodes", file=sys.stderr):
+        results.append(run_episode(sample_scenario(seed), predictor))
+    planning = sorted(r.planning_time_s for r in results if r.planning_time_s > 0)
+    report = {
+        "benchmark": "pick_to_bin",
+        "predictor": args.predictor,
+        "seeds": [args.seed, args.seed + args.episodes - 1],
+        "machine": {"cpus": __import__("os").cpu_count(), "python": platform.python_version()},
+        **summarize(results),
+        "median_planning_time_s": statistics.median(planning) if planning else None,
+        "p90_planning_time_s": planning[int(0.9 * (len(planning) - 1))] if planning else None,
+        "median_planning_setup_time_s": statistics.median(r.planning_setup_time_s for r in results),
+        "median_episode_wall_time_s": statistics.median(r.wall_time_s for r in results),
+        "total_wall_time_s": time.perf_counter() - start,
+        "failures": {r.seed: r.failure_reason for r in results if not r.success},
+    }
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,106 @@
+import json
+
+import numpy as np
+import pytest
+from pydrake.geometry import Meshcat, MeshcatParams
+
+from learned.goal_predictor import GoalPrediction, GoalPredictor, make_goal_predictor
+from stack.cli_pick_to_bin import main, wilson_interval
+from stack.episode import run_episode
+from stack.meshcat_view import GOAL_PATH, PLAN_PATH
+from stack.scenario import scenario_to_yaml_text
+from stack.success import judge_placement
+
+
+class FixedGoal(GoalPredictor):
+    name = "fixed"
+
+    def __init__(self, goal):
+        self.goal = goal
+
+    def predict(self, query):
+        return GoalPrediction(np.asarray(self.goal, dtype=float), head="fixed")
+
+
+def test_full_seeded_episode_succeeds_with_the_oracle(scenario_seed0):
+    meshcat = Meshcat(MeshcatParams(host="localhost"))
+    result = run_episode(scenario_seed0, make_goal_predictor("oracle"), meshcat)
+    assert result.success, result.failure_reason
+    assert result.simulated_time_s > 3.0 and result.planning_time_s > 0
+    for segment in ("approach", "transfer", "retreat"):
+        assert meshcat.HasPath(f"/drake/{PLAN_PATH}/{segment}")
+    assert meshcat.HasPath(f"/drake/{GOAL_PATH}/predicted")
+    html = meshcat.StaticHtml()
+    assert "<html" in html.lower() and len(html) > 100_000  # the scene and its animation
+
+
+def test_wrong_bin_is_not_a_success(scenario_seed0):
+    other = (scenario_seed0.target_bin + 1) % len(scenario_seed0.bins)
+    bin_spec = scenario_seed0.bins[other]
+    result = run_episode(scenario_seed0, FixedGoal([bin_spec.x, bin_spec.y, bin_spec.height]))
+    assert not result.success
+    assert f"in bin {other}" in result.failure_reason
+
+
+def test_unreachable_goal_fails_safely_without_simulating(scenario_seed0):
+    result = run_episode(scenario_seed0, FixedGoal([0.85, 0.75, 0.08]))
+    assert not result.success and result.failure_reason.startswith("unreachable")
+    assert result.simulated_time_s == 0.0
+
+
+@pytest.mark.parametrize("goal", [[np.nan, 0.0, 0.1], [3.0, 0.0, 0.1]])
+def test_invalid_goal_is_rejected_before_planning(scenario_seed0, goal):
+    result = run_episode(scenario_seed0, FixedGoal(goal))
+    assert result.failure_reason.startswith("invalid_goal")
+    assert result.planning_time_s == 0.0
+
+
+def test_success_judge_uses_walls_and_rim(scenario_seed0):
+    target = scenario_seed0.target
+    inside = np.array([target.x, target.y, 0.03])
+    assert judge_placement(scenario_seed0, inside, 0.0) == (True, None)
+    assert not judge_placement(scenario_seed0, inside + [0, 0, 0.1], 0.0)[0]  # above the rim
+    assert not judge_placement(scenario_seed0, inside, 0.5)[0]  # still falling
+    assert not judge_placement(scenario_seed0, np.array([0.0, 0.7, 0.03]), 0.0)[0]
+
+
+def test_cli_writes_json_and_a_summary(tmp_path, capsys):
+    out = tmp_path / "run.json"
+    html = tmp_path / "run.html"
+    code = main(["--predictor", "oracle", "--episodes", "1", "--seed", "0", "--no-meshcat",
+                 "--json", str(out), "--html", str(html)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "episode 1/1 seed 0: success" in printed and "1/1 succeeded" in printed
+    payload = json.loads(out.read_text())
+    episode = payload["episodes"][0]
+    for key in ("seed", "target_bin", "goal_W", "success", "failure_reason", "planning_time_s",
+                "simulated_time_s", "wall_time_s"):
+        assert key in episode
+    assert episode["success"] is True and payload["summary"]["successes"] == 1
+    assert html.read_text().lower().startswith("<!doctype html") or "<html" in html.read_text()[:500].lower()
+
+
+def test_cli_errors_are_one_clear_line(tmp_path, capsys):
+    assert main(["--predictor", "no-such", "--no-meshcat"]) == 2
+    error = capsys.readouterr().err
+    assert "unknown goal predictor 'no-such'" in error and "oracle" in error and "random" in error
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("bins: [{x: oops}]\n")
+    assert main(["--scenario", str(broken), "--no-meshcat"]) == 2
+    error = capsys.readouterr().err
+    assert "bins[0].x" in error and "Traceback" not in error
+    assert main(["--scenario", str(tmp_path / "missing.yaml"), "--no-meshcat"]) == 2
+
+
+def test_cli_runs_a_scenario_file(tmp_path, scenario_seed0, capsys):
+    path = tmp_path / "scene.yaml"
+    path.write_text(scenario_to_yaml_text(scenario_seed0))
+    assert main(["--scenario", str(path), "--predictor", "random", "--no-meshcat"]) == 0
+    assert "episode 1/1 seed 0" in capsys.readouterr().out
+
+
+def test_wilson_interval_brackets_the_rate():
+    low, high = wilson_interval(49, 50)
+    assert low < 0.98 < high and high <= 1.0
+    assert wilson_interval(0, 10)[0] == 0.0

@@ -1,0 +1,59 @@
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from learned.goal_predictor import (
+    GoalPrediction,
+    GoalPredictor,
+    GoalQuery,
+    available_goal_predictors,
+    make_goal_predictor,
+)
+
+
+def _query(**kwargs):
+    return GoalQuery(
+        rgb=np.zeros((8, 8, 3), np.uint8), depth=np.zeros((8, 8), np.float32), K=np.eye(3),
+        X_WC=np.eye(4), **kwargs,
+    )
+
+
+def test_registry_lists_the_first_entries():
+    assert {"oracle", "random"} <= set(available_goal_predictors())
+
+
+def test_oracle_returns_the_privileged_target():
+    prediction = make_goal_predictor("oracle").predict(_query(privileged_target_W=np.array([0.5, 0.1, 0.08])))
+    np.testing.assert_allclose(prediction.position_W, [0.5, 0.1, 0.08])
+    with pytest.raises(ValueError, match="privileged"):
+        make_goal_predictor("oracle").predict(_query())
+
+
+def test_random_picks_every_bin_at_about_chance():
+    bins = np.array([[0.4, -0.2, 0.08], [0.5, 0.0, 0.08], [0.4, 0.2, 0.08]])
+    predictor = make_goal_predictor("random", seed=1)
+    picks = [tuple(predictor.predict(_query(privileged_bin_centres_W=bins)).position_W) for _ in range(300)]
+    counts = [picks.count(tuple(b)) for b in bins]
+    assert sum(counts) == 300 and min(counts) > 70
+
+
+def test_outside_predictor_plugs_in_as_module_and_class():
+    module = types.ModuleType("my_lab_predictors")
+
+    class Centre(GoalPredictor):
+        def predict(self, query):
+            return GoalPrediction(np.array([0.45, 0.0, 0.08]), head="centre")
+
+    module.Centre = Centre
+    sys.modules["my_lab_predictors"] = module
+    predictor = make_goal_predictor("my_lab_predictors:Centre")
+    assert predictor.predict(_query()).head == "centre"
+    with pytest.raises(ValueError, match="cannot load"):
+        make_goal_predictor("my_lab_predictors:Missing")
+
+
+def test_query_shapes_are_checked():
+    with pytest.raises(ValueError, match="rgb"):
+        GoalQuery(rgb=np.zeros((8, 8), np.uint8), depth=np.zeros((8, 8)), K=np.eye(3), X_WC=np.eye(4))
