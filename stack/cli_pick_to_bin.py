@@ -85,6 +85,7 @@ def main(argv=None) -> int:
             from pydrake.geometry import Meshcat, MeshcatParams
 
             meshcat = Meshcat(MeshcatParams(host="localhost"))
+            meshcat.SetCameraPose([1.5, -1.1, 1.1], [0.4, 0.0, 0.1])
             if not args.no_meshcat:
                 print(f"Meshcat: {meshcat.web_url()}", flush=True)
         results = []
