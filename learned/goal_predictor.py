@@ -16,12 +16,26 @@ import numpy as np
 
 
 @dataclasses.dataclass
+class Demonstration:
+    """One demonstration video: 3 frames (start, middle, object in the bin) and its camera."""
+
+    frames: np.ndarray  # 3 x H x W x 3, uint8
+    domain: str  # "human" or "robot"
+    K: np.ndarray | None = None
+    X_WC: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.frames.ndim != 4 or self.frames.shape[-1] != 3 or self.frames.dtype != np.uint8:
+            raise ValueError(f"demonstration frames must be T x H x W x 3 uint8, got {self.frames.shape} {self.frames.dtype}")
+
+
+@dataclasses.dataclass
 class GoalQuery:
     rgb: np.ndarray  # H x W x 3, uint8
     depth: np.ndarray  # H x W, float32 metres
     K: np.ndarray  # 3 x 3 intrinsics of the robot camera
     X_WC: np.ndarray  # 4 x 4 pose of the robot camera in the world
-    demonstration: object | None = None
+    demonstration: Demonstration | None = None
     # Privileged scene facts, for the oracle and random baselines only.
     privileged_target_W: np.ndarray | None = None
     privileged_bin_centres_W: np.ndarray | None = None

@@ -51,6 +51,10 @@ class CameraIntrinsics:
 REALSENSE_D435_COLOR = CameraIntrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)
 # Microsoft Kinect V2 colour stream: 1920 x 1080, fx = fy of about 1081 px.
 KINECT_V2_COLOR = CameraIntrinsics(1920, 1080, 1081.4, 1081.4, 959.5, 539.5)
+# Square centre crops (480 x 480 and 1080 x 1080 pixels of the sensors): the benchmark's
+# images are square so that the M x M goal grid has square cells.
+REALSENSE_D435_SQUARE = CameraIntrinsics(480, 480, 615.0, 615.0, 239.5, 239.5)
+KINECT_V2_SQUARE = CameraIntrinsics(1080, 1080, 1081.4, 1081.4, 539.5, 539.5)
 
 
 def look_at(eye_W: np.ndarray, target_W: np.ndarray, up_W=(0.0, 0.0, 1.0)) -> np.ndarray:

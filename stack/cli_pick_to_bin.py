@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import stack.predictors  # noqa: F401  (registers the perception-based predictors)
 from learned.goal_predictor import available_goal_predictors, make_goal_predictor
 from stack.episode import EpisodeResult, run_episode
 from stack.scenario import ScenarioError, load_scenario

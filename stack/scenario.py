@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load, yaml_load_typed
 
-from perception.camera_model import REALSENSE_D435_COLOR
+from perception.camera_model import REALSENSE_D435_SQUARE
+from stack.tasks import BIN_SHAPES
 
 # A joint configuration with the gripper pointing down over the near table, out of the
 # camera's view of the bins.
 UR5_HOME_POSITIONS = [0.0, -2.0, 1.9, -1.47, -1.5708, 0.0]
-BIN_SHAPES = ("rectangular", "square")
 LOOSE_OBJECT_SHAPES = ("box", "cylinder")
 
 
@@ -60,13 +60,14 @@ class LooseObjectSpec:
 
 @dataclasses.dataclass
 class CameraSpec:
-    """A pinhole RGB-D camera at `eye` looking at `target` (RealSense D435 lens by default)."""
+    """A pinhole RGB-D camera at `eye` looking at `target`: by default the robot camera, a
+    RealSense D435 lens (square centre crop) above the far end of the table."""
 
-    width: int = 320
-    height: int = 240
-    horizontal_fov_deg: float = math.degrees(REALSENSE_D435_COLOR.horizontal_fov())
-    eye: typing.List[float] = dataclasses.field(default_factory=lambda: [1.25, 0.0, 1.05])
-    target: typing.List[float] = dataclasses.field(default_factory=lambda: [0.4, 0.0, 0.0])
+    width: int = 128
+    height: int = 128
+    horizontal_fov_deg: float = math.degrees(REALSENSE_D435_SQUARE.horizontal_fov())
+    eye: typing.List[float] = dataclasses.field(default_factory=lambda: [1.45, 0.0, 1.45])
+    target: typing.List[float] = dataclasses.field(default_factory=lambda: [0.38, 0.0, 0.0])
     depth_range: typing.List[float] = dataclasses.field(default_factory=lambda: [0.105, 3.0])
 
 
@@ -185,6 +186,8 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
                 fail(f"field '{field}.{name}' must be positive")
         if 2 * bin_spec.wall_thickness >= min(bin_spec.length, bin_spec.width):
             fail(f"field '{field}.wall_thickness' leaves no inside")
+        if bin_spec.shape == "round" and bin_spec.length != bin_spec.width:
+            fail(f"field '{field}.width' of a round bin must equal its length (the diameter)")
         check_rgba(f"{field}.rgba", bin_spec.rgba)
         if bin_spec.shape not in BIN_SHAPES:
             fail(f"field '{field}.shape' must be one of {BIN_SHAPES}, got '{bin_spec.shape}'")

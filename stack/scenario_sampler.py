@@ -5,7 +5,6 @@ inside the arm's top-down reach.
 
 from __future__ import annotations
 
-import colorsys
 import math
 
 import numpy as np
@@ -14,12 +13,14 @@ from perception.camera_model import points_in_view
 from stack.camera import camera_intrinsics, camera_pose
 from stack.scenario import (
     BinSpec,
+    CameraSpec,
     LooseObjectSpec,
     Scenario,
     bin_footprint,
     object_footprint,
     polygons_overlap,
 )
+from stack.tasks import OBJECT_RGBA, Appearance, distractor_rgba, sample_task, scene_bin_appearances
 
 # Radial band (from the UR5's base axis) in which the arm reaches top-down over a bin's rim
 # with the object in hand, and the bearing band in front of the robot.
@@ -29,6 +30,13 @@ BEARING = (-math.radians(75), math.radians(75))
 # Clear space around the object to move, so open fingers (10 cm gap, 1.6 cm thick) fit.
 OBJECT_CLEARANCE = 0.06
 ITEM_CLEARANCE = 0.02
+# Outer size (length, width) per bin shape: about the paper's 25 x 17 cm bins.
+BIN_SIZES = {
+    "rectangular": (0.25, 0.17),
+    "striped": (0.25, 0.17),
+    "square": (0.20, 0.20),
+    "round": (0.21, 0.21),
+}
 _MAX_TRIES = 200
 _MAX_LAYOUTS = 20
 
@@ -41,47 +49,54 @@ def sample_scenario(
     seed: int,
     num_bins: int | None = None,
     num_distractors: int | None = None,
+    task: Appearance | None = None,
+    camera: CameraSpec | None = None,
+    extra_cameras: tuple[CameraSpec, ...] = (),
 ) -> Scenario:
+    """A scene for `task` (a training-distribution task drawn from the seed if None), with
+    every bin in view of `camera` (the default robot camera if None) and `extra_cameras`."""
     rng = np.random.default_rng(seed)
     num_bins = int(rng.integers(3, 6)) if num_bins is None else num_bins
     num_distractors = int(rng.integers(6, 11)) if num_distractors is None else num_distractors
     # A crowded layout can dead-end; start the layout over, from the same generator.
     for _ in range(_MAX_LAYOUTS):
         try:
-            return _sample_layout(rng, seed, num_bins, num_distractors)
+            return _sample_layout(
+                rng, seed, num_bins, num_distractors, task, camera or CameraSpec(), extra_cameras
+            )
         except SamplingError:
             continue
     raise SamplingError(f"seed {seed}: found no layout for {num_bins} bins and {num_distractors} distractors")
 
 
-def _sample_layout(rng, seed: int, num_bins: int, num_distractors: int) -> Scenario:
+def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cameras) -> Scenario:
     num_loose = max(num_distractors - (num_bins - 1), 0)
-    scenario = Scenario(seed=seed)
-    intrinsics, X_WC = camera_intrinsics(scenario.camera), camera_pose(scenario.camera)
-    hues = (rng.uniform() + np.arange(num_bins) / num_bins) % 1.0
+    scenario = Scenario(seed=seed, camera=camera)
+    views = [(camera_intrinsics(c), camera_pose(c)) for c in (camera, *extra_cameras)]
+    task = task or sample_task(rng, held_out=False)
+    appearances, scenario.target_bin = scene_bin_appearances(rng, task, num_bins)
     footprints: list[np.ndarray] = []
-    for index in range(num_bins):
-        rgba = list(colorsys.hsv_to_rgb(hues[index], rng.uniform(0.6, 0.95), rng.uniform(0.55, 0.9)))
+    for index, appearance in enumerate(appearances):
+        length, width = BIN_SIZES[appearance.shape]
         for _ in range(_MAX_TRIES):
             x, y = _sample_in_band(rng, REACH_RADIUS)
             candidate = BinSpec(
                 name=f"bin{index}", x=x, y=y, yaw=float(rng.uniform(-math.pi, math.pi)),
-                rgba=rgba + [1.0],
+                length=length, width=width, rgba=appearance.rgba, shape=appearance.shape,
             )
             corners = bin_footprint(candidate)
             rim = np.column_stack([corners, np.full(4, candidate.height)])
             if _is_free(bin_footprint(candidate, ITEM_CLEARANCE), footprints) and (
                 np.all(np.hypot(corners[:, 0], corners[:, 1]) > 0.22)
-                and points_in_view(intrinsics, X_WC, rim, margin_px=4)
+                and all(points_in_view(K, X_WC, rim, margin_px=2) for K, X_WC in views)
             ):
                 scenario.bins.append(candidate)
                 footprints.append(bin_footprint(candidate, ITEM_CLEARANCE))
                 break
         else:
             raise SamplingError(f"seed {seed}: no room for bin {index}")
-    scenario.target_bin = int(rng.integers(num_bins))
     scenario.object = _place_loose(
-        rng, footprints, "object", "box", [0.045, 0.045, 0.06], [0.95, 0.85, 0.1, 1.0],
+        rng, footprints, "object", "box", [0.045, 0.045, 0.06], OBJECT_RGBA,
         OBJECT_RADIUS, OBJECT_CLEARANCE,
     )
     for index in range(num_loose):
@@ -89,9 +104,8 @@ def _sample_layout(rng, seed: int, num_bins: int, num_distractors: int) -> Scena
         side = float(rng.uniform(0.03, 0.06))
         size = [side, float(rng.uniform(0.03, 0.06)) if shape == "box" else side,
                 float(rng.uniform(0.03, 0.07))]
-        rgba = list(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.3, 0.9), rng.uniform(0.4, 0.9)))
         scenario.distractors.append(
-            _place_loose(rng, footprints, f"distractor{index}", shape, size, rgba + [1.0],
+            _place_loose(rng, footprints, f"distractor{index}", shape, size, distractor_rgba(rng),
                          (0.25, 0.75), ITEM_CLEARANCE)
         )
     return scenario

@@ -6,6 +6,7 @@ both see identical geometry.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -104,28 +105,58 @@ def add_table(plant: MultibodyPlant, scenario: Scenario) -> None:
 
 
 def add_bin(plant: MultibodyPlant, bin_spec: BinSpec, name: str) -> None:
-    """An open-top box: a floor and four walls, welded to the world."""
+    """An open-top bin welded to the world: a floor and walls (16 panels when round); a
+    striped bin wears two white bands around its walls."""
     X_WB = bin_pose(bin_spec)
-    t, length, width, height = (
-        bin_spec.wall_thickness,
-        bin_spec.length,
-        bin_spec.width,
-        bin_spec.height,
-    )
-    panels = {
-        "floor": ((0.0, 0.0, t / 2), (length, width, t)),
-        "wall_px": ((length / 2 - t / 2, 0.0, height / 2), (t, width, height)),
-        "wall_nx": ((-length / 2 + t / 2, 0.0, height / 2), (t, width, height)),
-        "wall_py": ((0.0, width / 2 - t / 2, height / 2), (length - 2 * t, t, height)),
-        "wall_ny": ((0.0, -width / 2 + t / 2, height / 2), (length - 2 * t, t, height)),
-    }
-    for panel, (center, size) in panels.items():
-        X_WP = X_WB @ RigidTransform(center)
-        shape = Box(*size)
+    t, height = bin_spec.wall_thickness, bin_spec.height
+    panels = []  # (name, X_BP, size)
+    if bin_spec.shape == "round":
+        radius = bin_spec.length / 2
+        panels.append(("floor", RigidTransform([0.0, 0.0, t / 2]), Cylinder(radius, t)))
+        count = 16
+        chord = 2 * radius * math.tan(math.pi / count) + t
+        for k in range(count):
+            angle = 2 * math.pi * k / count
+            X_BP = RigidTransform(
+                RotationMatrix.MakeZRotation(angle),
+                [(radius - t / 2) * math.cos(angle), (radius - t / 2) * math.sin(angle), height / 2],
+            )
+            panels.append((f"wall_{k}", X_BP, Box(t, chord, height)))
+    else:
+        length, width = bin_spec.length, bin_spec.width
+        panels += [
+            ("floor", RigidTransform([0.0, 0.0, t / 2]), Box(length, width, t)),
+            ("wall_px", RigidTransform([length / 2 - t / 2, 0.0, height / 2]), Box(t, width, height)),
+            ("wall_nx", RigidTransform([-length / 2 + t / 2, 0.0, height / 2]), Box(t, width, height)),
+            ("wall_py", RigidTransform([0.0, width / 2 - t / 2, height / 2]), Box(length - 2 * t, t, height)),
+            ("wall_ny", RigidTransform([0.0, -width / 2 + t / 2, height / 2]), Box(length - 2 * t, t, height)),
+        ]
+    for panel, X_BP, shape in panels:
+        X_WP = X_WB @ X_BP
         plant.RegisterVisualGeometry(plant.world_body(), X_WP, shape, f"{name}/{panel}", bin_spec.rgba)
         plant.RegisterCollisionGeometry(
             plant.world_body(), X_WP, shape, f"{name}/{panel}", _rigid_properties()
         )
+    if bin_spec.shape == "striped":
+        _add_stripes(plant, bin_spec, name, X_WB)
+
+
+def _add_stripes(plant: MultibodyPlant, bin_spec: BinSpec, name: str, X_WB: RigidTransform) -> None:
+    length, width, height = bin_spec.length, bin_spec.width, bin_spec.height
+    band, offset = 0.012, 0.001
+    for level, z in enumerate((0.3 * height, 0.7 * height)):
+        for side, (center, size) in enumerate(
+            (
+                ((length / 2 + offset, 0.0, z), (0.002, width, band)),
+                ((-length / 2 - offset, 0.0, z), (0.002, width, band)),
+                ((0.0, width / 2 + offset, z), (length, 0.002, band)),
+                ((0.0, -width / 2 - offset, z), (length, 0.002, band)),
+            )
+        ):
+            plant.RegisterVisualGeometry(
+                plant.world_body(), X_WB @ RigidTransform(center), Box(*size),
+                f"{name}/stripe_{level}_{side}", [0.95, 0.95, 0.95, 1.0],
+            )
 
 
 def bin_pose(bin_spec: BinSpec) -> RigidTransform:
@@ -190,7 +221,8 @@ def add_static_scene(plant: MultibodyPlant, scenario: Scenario) -> None:
 def _rigid_properties() -> ProximityProperties:
     properties = ProximityProperties()
     AddContactMaterial(friction=_FRICTION, properties=properties)
-    AddRigidHydroelasticProperties(properties=properties)
+    # The hint is needed by round shapes (a round bin's floor) and ignored by boxes.
+    AddRigidHydroelasticProperties(resolution_hint=0.02, properties=properties)
     return properties
 
 

@@ -13,13 +13,12 @@ RESTING_SPEED = 0.05  # m/s
 
 def point_inside_bin(p_W: np.ndarray, bin_spec: BinSpec) -> bool:
     p_B = bin_pose(bin_spec).inverse() @ np.asarray(p_W, dtype=float)
-    inner_half_length = bin_spec.length / 2 - bin_spec.wall_thickness
-    inner_half_width = bin_spec.width / 2 - bin_spec.wall_thickness
-    return bool(
-        abs(p_B[0]) < inner_half_length
-        and abs(p_B[1]) < inner_half_width
-        and bin_spec.wall_thickness * 0.5 < p_B[2] < bin_spec.height
-    )
+    t = bin_spec.wall_thickness
+    if bin_spec.shape == "round":
+        within_walls = np.hypot(p_B[0], p_B[1]) < bin_spec.length / 2 - t
+    else:
+        within_walls = abs(p_B[0]) < bin_spec.length / 2 - t and abs(p_B[1]) < bin_spec.width / 2 - t
+    return bool(within_walls and t * 0.5 < p_B[2] < bin_spec.height)
 
 
 def judge_placement(scenario: Scenario, p_WO: np.ndarray, speed: float) -> tuple[bool, str | None]:

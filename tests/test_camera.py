@@ -1,7 +1,7 @@
 import numpy as np
 from pydrake.math import RigidTransform
 
-from perception.camera_model import REALSENSE_D435_COLOR, look_at, project_points
+from perception.camera_model import REALSENSE_D435_COLOR, REALSENSE_D435_SQUARE, look_at, project_points
 from stack.camera import camera_intrinsics
 from stack.episode import render_query
 from stack.station import build_station, set_initial_state
@@ -19,7 +19,9 @@ def test_look_at_and_projection_agree():
 
 def test_default_camera_has_the_d435_field_of_view(scenario_seed0):
     intrinsics = camera_intrinsics(scenario_seed0.camera)
-    assert abs(intrinsics.horizontal_fov() - REALSENSE_D435_COLOR.horizontal_fov()) < 1e-9
+    # A square centre crop of the D435's colour sensor: its vertical field of view.
+    assert abs(intrinsics.horizontal_fov() - REALSENSE_D435_SQUARE.horizontal_fov()) < 1e-9
+    assert abs(REALSENSE_D435_SQUARE.horizontal_fov() - 2 * np.arctan(240 / 615)) < 1e-12
     scaled = REALSENSE_D435_COLOR.scaled_to(320, 240)
     assert abs(scaled.focal_x - 307.5) < 1e-9
 
@@ -29,9 +31,10 @@ def test_robot_camera_renders_colour_and_depth_on_demand(scenario_seed0):
     context = station.diagram.CreateDefaultContext()
     set_initial_state(station, context, scenario_seed0)
     query = render_query(station, context, scenario_seed0)
-    assert query.rgb.shape == (240, 320, 3) and query.rgb.dtype == np.uint8
+    assert query.rgb.shape == (128, 128, 3) and query.rgb.dtype == np.uint8
     assert query.rgb.reshape(-1, 3).std(axis=0).max() > 10  # not a blank frame
-    # The optical axis hits the table near (0.4, 0, 0): depth there is the eye's distance.
-    expected = np.linalg.norm(np.array(scenario_seed0.camera.eye) - [0.4, 0.0, 0.0])
-    centre_depth = query.depth[119:121, 159:161].mean()
+    # The optical axis hits the table at the camera's target: depth there is its distance.
+    camera = scenario_seed0.camera
+    expected = np.linalg.norm(np.array(camera.eye) - camera.target)
+    centre_depth = query.depth[63:65, 63:65].mean()
     assert abs(centre_depth - expected) < 0.1

@@ -1,0 +1,78 @@
+"""Throughput of demonstration generation: demos per second for each domain (one process),
+and scenes per second of a `make-demos` train run with worker processes, projected to the
+full train split (1920 tasks x 5 scenes, a human and a robot demo each). Prints JSON.
+
+    .venv/bin/python bench/bench_demos.py --scenes 12 --resolution 128
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from stack.cli_make_demos import main as make_demos  # noqa: E402
+from stack.demo_dataset import DEFAULT_SPLITS, cameras, task_appearance  # noqa: E402
+from stack.demos import HumanLook, render_human_demo, render_robot_demo_and_query  # noqa: E402
+from stack.scenario_sampler import sample_scenario  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--scenes", type=int, default=12)
+    parser.add_argument("--resolution", type=int, default=128)
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args()
+    robot_camera, human_camera = cameras(args.resolution)
+    scenarios = [
+        sample_scenario(
+            10_000 + k, task=task_appearance(DEFAULT_SPLITS["train"], 0, k),
+            camera=robot_camera, extra_cameras=(human_camera,),
+        )
+        for k in range(args.scenes)
+    ]
+    start = time.perf_counter()
+    for k, scenario in enumerate(scenarios):
+        render_human_demo(scenario, HumanLook.sample(np.random.default_rng(k)), human_camera)
+    human_rate = args.scenes / (time.perf_counter() - start)
+    start = time.perf_counter()
+    for scenario in scenarios:
+        render_robot_demo_and_query(scenario)
+    robot_rate = args.scenes / (time.perf_counter() - start)
+
+    tasks = max(args.scenes // 2, 1)
+    with tempfile.TemporaryDirectory() as directory:
+        start = time.perf_counter()
+        make_demos(["--split", "train", "--tasks", str(tasks), "--scenes-per-task", "2",
+                    "--resolution", str(args.resolution), "--out", f"{directory}/train.h5",
+                    "--workers", str(args.workers), "--chunk", "2"])
+        elapsed = time.perf_counter() - start
+        size = Path(f"{directory}/train.h5").stat().st_size
+    scenes = tasks * 2
+    full = DEFAULT_SPLITS["train"]
+    full_scenes = full.num_tasks * full.scenes_per_task
+    report = {
+        "benchmark": "make_demos",
+        "resolution": args.resolution,
+        "cpus": os.cpu_count(),
+        "human_demos_per_s_one_process": human_rate,
+        "robot_demos_per_s_one_process": robot_rate,
+        "train_scenes_per_s_with_workers": scenes / elapsed,
+        "workers": args.workers,
+        "bytes_per_train_scene": size / scenes,
+        "projected_full_train_split_hours": full_scenes / (scenes / elapsed) / 3600,
+        "projected_full_train_split_gib": full_scenes * size / scenes / 2**30,
+    }
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()

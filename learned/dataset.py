@@ -1,0 +1,187 @@
+"""The demonstration dataset on disk (HDF5, one file per split; schema in docs/dataset.md):
+writing episodes atomically, and opening a file with validation so that a missing, truncated
+or wrong-version file, or a field of the wrong shape or dtype, is one clear error.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+SCHEMA_VERSION = 1
+SPLITS = ("train", "test1", "test2", "test3")
+
+# name: (dtype kind, shape; "R" = resolution, "N" = number of bins, ints are fixed), required
+EPISODE_FIELDS = {
+    "query_frame": ("u1", ("R", "R", 3), True),
+    "human_frames": ("u1", (3, "R", "R", 3), False),
+    "robot_frames": ("u1", (3, "R", "R", 3), False),
+    "bins_pose": ("f8", ("N", 3), True),  # x, y, yaw of each bin (world)
+    "bins_size": ("f8", ("N", 3), True),  # outer length, width, height
+    "bins_rgba": ("f8", ("N", 4), True),
+    "bins_shape": ("S", ("N",), True),
+    "target_centre_W": ("f8", (3,), True),  # centre of the target bin's top
+    "place_W": ("f8", (3,), True),  # grasp-centre place position
+    "grid_cell": ("i8", (2,), True),  # (row, column) of target_centre_W in the query image
+    "robot_camera_K": ("f8", (3, 3), True),
+    "robot_camera_X_WC": ("f8", (4, 4), True),
+    "human_camera_K": ("f8", (3, 3), False),
+    "human_camera_X_WC": ("f8", (4, 4), False),
+}
+EPISODE_ATTRS = ("task_id", "scene_index", "scene_seed", "target_index", "augmentation", "task_appearance")
+FILE_ATTRS = ("schema_version", "split", "resolution", "grid_size", "seed", "num_tasks", "scenes_per_task")
+
+
+class DatasetError(ValueError):
+    """A dataset file that cannot be used; the message names the file and the field."""
+
+
+def write_episodes(path: Path, episodes: list[dict], file_attrs: dict) -> None:
+    """Writes episodes (dicts of EPISODE_FIELDS and EPISODE_ATTRS, plus "id") to `path`
+    through a temporary file and a rename, so a reader never sees a half-written file."""
+    path = Path(path)
+    temporary = path.with_name(path.name + ".tmp")
+    with h5py.File(temporary, "w") as file:
+        for key, value in file_attrs.items():
+            file.attrs[key] = value
+        group = file.create_group("episodes")
+        for episode in episodes:
+            _write_episode(group.create_group(f"{episode['id']:06d}"), episode)
+    os.replace(temporary, path)
+
+
+def _write_episode(group: h5py.Group, episode: dict) -> None:
+    for name, (kind, _, required) in EPISODE_FIELDS.items():
+        if name not in episode:
+            if required:
+                raise KeyError(f"episode {episode['id']} lacks required field '{name}'")
+            continue
+        value = episode[name]
+        if kind == "S":
+            group.create_dataset(name, data=np.array([str(v).encode() for v in value]))
+        elif kind == "u1" and np.ndim(value) >= 3:
+            group.create_dataset(name, data=np.asarray(value, np.uint8), compression="lzf", chunks=True)
+        else:
+            group.create_dataset(name, data=np.asarray(value, dtype=kind))
+    for name in EPISODE_ATTRS:
+        value = episode[name]
+        group.attrs[name] = json.dumps(value) if isinstance(value, (dict, list)) else value
+
+
+def merge_files(parts: list[Path], path: Path, file_attrs: dict) -> None:
+    """Copies the episodes of part files into one file, atomically."""
+    path = Path(path)
+    temporary = path.with_name(path.name + ".tmp")
+    with h5py.File(temporary, "w") as out:
+        for key, value in file_attrs.items():
+            out.attrs[key] = value
+        group = out.create_group("episodes")
+        for part in parts:
+            with h5py.File(part, "r") as source:
+                for name in source["episodes"]:
+                    source.copy(source["episodes"][name], group, name=name)
+    os.replace(temporary, path)
+
+
+class DemoDataset:
+    """An opened, validated split. Episodes load one by one (`episode(i)`), by index."""
+
+    def __init__(self, path: Path, file: h5py.File):
+        self.path = path
+        self._file = file
+        self.attrs = {key: _plain(file.attrs[key]) for key in FILE_ATTRS}
+        self.episode_names = sorted(file["episodes"])
+
+    def __len__(self) -> int:
+        return len(self.episode_names)
+
+    def episode(self, index: int) -> dict:
+        group = self._file["episodes"][self.episode_names[index]]
+        episode = {"id": int(self.episode_names[index])}
+        for name, (kind, _, _) in EPISODE_FIELDS.items():
+            if name in group:
+                value = group[name][()]
+                episode[name] = [v.decode() for v in value] if kind == "S" else value
+        for name in EPISODE_ATTRS:
+            value = _plain(group.attrs[name])
+            episode[name] = json.loads(value) if name == "task_appearance" else value
+        return episode
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *_):
+        self.close()
+
+
+def open_dataset(path: str | Path) -> DemoDataset:
+    """Opens a split and checks its schema version and every episode's fields."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: no such dataset file")
+    try:
+        file = h5py.File(path, "r")
+    except OSError as error:
+        raise DatasetError(f"{path}: not a readable HDF5 file (truncated or corrupt?): {error}") from None
+    try:
+        _validate(path, file)
+    except DatasetError:
+        file.close()
+        raise
+    except (OSError, KeyError, RuntimeError) as error:
+        file.close()
+        raise DatasetError(f"{path}: unreadable content ({error})") from None
+    return DemoDataset(path, file)
+
+
+def _validate(path: Path, file: h5py.File) -> None:
+    for key in FILE_ATTRS:
+        if key not in file.attrs:
+            raise DatasetError(f"{path}: missing file attribute '{key}'")
+    version = int(file.attrs["schema_version"])
+    if version != SCHEMA_VERSION:
+        raise DatasetError(f"{path}: schema_version {version}, this code reads {SCHEMA_VERSION}")
+    if "episodes" not in file or len(file["episodes"]) == 0:
+        raise DatasetError(f"{path}: field 'episodes' is missing or empty")
+    resolution = int(file.attrs["resolution"])
+    for name, group in file["episodes"].items():
+        sizes = {"R": resolution}
+        for field, (kind, shape, required) in EPISODE_FIELDS.items():
+            where = f"{path}: episode {name} field '{field}'"
+            if field not in group:
+                if required:
+                    raise DatasetError(f"{where} is missing")
+                continue
+            dataset = group[field]
+            if kind == "S":
+                if dataset.dtype.kind != "S":
+                    raise DatasetError(f"{where} has dtype {dataset.dtype}, expected bytes")
+            elif dataset.dtype.str[1:] != kind:
+                raise DatasetError(f"{where} has dtype {dataset.dtype}, expected {np.dtype(kind)}")
+            if len(dataset.shape) != len(shape):
+                raise DatasetError(f"{where} has shape {dataset.shape}, expected {shape}")
+            for actual, expected in zip(dataset.shape, shape):
+                if isinstance(expected, int):
+                    ok = actual == expected
+                else:
+                    ok = sizes.setdefault(expected, actual) == actual
+                if not ok:
+                    raise DatasetError(f"{where} has shape {dataset.shape}, expected {shape} with {sizes}")
+        for attribute in EPISODE_ATTRS:
+            if attribute not in group.attrs:
+                raise DatasetError(f"{path}: episode {name} lacks attribute '{attribute}'")
+
+
+def _plain(value):
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

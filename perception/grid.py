@@ -1,0 +1,52 @@
+"""The M x M image grid of the goal-prediction head, and the paper's map T (Eq. 11) from a
+grid cell to a world position: the ray through the cell's centre meets the bin-top plane.
+
+Cells are (row, column) with row 0 at the top of the image; index = row * M + column.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perception.calibration import CameraCalibration
+
+GRID_SIZE = 8
+
+
+def cell_of_pixel(uv: np.ndarray, width: int, height: int, grid_size: int = GRID_SIZE) -> tuple[int, int]:
+    u, v = np.asarray(uv, dtype=float)
+    # Pixel centres are integers, so the image spans [-0.5, width - 0.5).
+    column = int(np.floor((u + 0.5) * grid_size / width))
+    row = int(np.floor((v + 0.5) * grid_size / height))
+    if not (0 <= row < grid_size and 0 <= column < grid_size):
+        raise ValueError(f"pixel {np.round(uv, 1).tolist()} lies outside the {width} x {height} image")
+    return row, column
+
+
+def cell_centre_pixel(cell: tuple[int, int], width: int, height: int, grid_size: int = GRID_SIZE) -> np.ndarray:
+    row, column = cell
+    if not (0 <= row < grid_size and 0 <= column < grid_size):
+        raise ValueError(f"cell {cell} is outside the {grid_size} x {grid_size} grid")
+    return np.array(
+        [(column + 0.5) * width / grid_size - 0.5, (row + 0.5) * height / grid_size - 0.5]
+    )
+
+
+def cell_to_world(
+    cell: tuple[int, int], calibration: CameraCalibration, plane_z: float, grid_size: int = GRID_SIZE
+) -> np.ndarray:
+    """T(cell): the world point on the plane z = plane_z seen at the cell's centre."""
+    uv = cell_centre_pixel(cell, calibration.width, calibration.height, grid_size)
+    return calibration.pixel_to_plane(uv, plane_z)
+
+
+def world_to_cell(p_W: np.ndarray, calibration: CameraCalibration, grid_size: int = GRID_SIZE) -> tuple[int, int]:
+    return cell_of_pixel(calibration.world_to_pixel(np.asarray(p_W, dtype=float)), calibration.width, calibration.height, grid_size)
+
+
+def cell_index(cell: tuple[int, int], grid_size: int = GRID_SIZE) -> int:
+    return cell[0] * grid_size + cell[1]
+
+
+def index_to_cell(index: int, grid_size: int = GRID_SIZE) -> tuple[int, int]:
+    return divmod(int(index), grid_size)
