@@ -66,8 +66,8 @@ class CameraSpec:
     width: int = 128
     height: int = 128
     horizontal_fov_deg: float = math.degrees(REALSENSE_D435_SQUARE.horizontal_fov())
-    eye: typing.List[float] = dataclasses.field(default_factory=lambda: [1.45, 0.0, 1.45])
-    target: typing.List[float] = dataclasses.field(default_factory=lambda: [0.38, 0.0, 0.0])
+    eye: typing.List[float] = dataclasses.field(default_factory=lambda: [0.8, 0.0, 1.38])
+    target: typing.List[float] = dataclasses.field(default_factory=lambda: [0.41, 0.0, 0.0])
     depth_range: typing.List[float] = dataclasses.field(default_factory=lambda: [0.105, 3.0])
 
 
