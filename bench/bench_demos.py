@@ -8,6 +8,7 @@ full train split (1920 tasks x 5 scenes, a human and a robot demo each). Prints 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -49,7 +50,7 @@ def main() -> None:
     robot_rate = args.scenes / (time.perf_counter() - start)
 
     tasks = max(args.scenes // 2, 1)
-    with tempfile.TemporaryDirectory() as directory:
+    with tempfile.TemporaryDirectory() as directory, contextlib.redirect_stdout(sys.stderr):
         start = time.perf_counter()
         make_demos(["--split", "train", "--tasks", str(tasks), "--scenes-per-task", "2",
                     "--resolution", str(args.resolution), "--out", f"{directory}/train.h5",

@@ -21,7 +21,7 @@ from stack.demos import (
     render_robot_demo_and_query,
 )
 from stack.scenario import CameraSpec, Scenario
-from stack.scenario_sampler import sample_scenario
+from stack.scenario_sampler import SamplingError, sample_scenario
 from stack.tasks import sample_task
 
 TEST2_COPIES = 20
@@ -102,14 +102,14 @@ def render_job(job: Job) -> list[dict]:
     domains = job.split.demo_domains(job.scene_index)
     for attempt in range(_MAX_ATTEMPTS):
         seed = scene_seed(job, attempt)
-        scenario = sample_scenario(seed, task=appearance, camera=robot_camera, extra_cameras=(human_camera,))
         try:
+            scenario = sample_scenario(seed, task=appearance, camera=robot_camera, extra_cameras=(human_camera,))
             episode = _render_scene(job, scenario, appearance, domains, human_camera, seed)
             break
-        except DemoFailure:
+        except (DemoFailure, SamplingError):
             continue
     else:
-        raise RuntimeError(f"task {job.task_id} scene {job.scene_index}: no plannable scene in {_MAX_ATTEMPTS} tries")
+        raise RuntimeError(f"task {job.task_id} scene {job.scene_index}: no usable scene in {_MAX_ATTEMPTS} tries")
     if job.split.name != "test2" or job.scene_index != 0:
         return [episode]
     copies = []

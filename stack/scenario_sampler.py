@@ -91,7 +91,7 @@ def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cam
             rim = np.column_stack([corners, np.full(4, candidate.height)])
             if _is_free(bin_footprint(candidate, ITEM_CLEARANCE), footprints) and (
                 np.all(np.hypot(corners[:, 0], corners[:, 1]) > 0.22)
-                and all(points_in_view(K, X_WC, rim, margin_px=2) for K, X_WC in views)
+                and all(points_in_view(K, X_WC, rim, margin_px=0.015 * K.width) for K, X_WC in views)
             ):
                 scenario.bins.append(candidate)
                 footprints.append(bin_footprint(candidate, ITEM_CLEARANCE))

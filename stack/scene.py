@@ -34,10 +34,13 @@ TABLE_THICKNESS = 0.05
 # Where the table's far edge sits relative to the robot base (robot stands at the near edge).
 TABLE_NEAR_EDGE_X = -0.25
 _FRICTION = CoulombFriction(static_friction=1.0, dynamic_friction=1.0)
-# Wrist link hulls of the package's collision meshes overlap each other at ordinary poses;
-# the real links are round and clear. Pairs here are not checked for self-collision.
+# The package's collision meshes act as convex hulls, which overlap or nearly touch at
+# ordinary poses where the real, rounded links are clear: the wrist links among themselves,
+# and the upper arm's shoulder end over the base (1.4 cm apart with the arm over a bin).
+# Pairs within a group are not checked for self-collision.
 _UR5_SELF_COLLISION_FILTER_GROUPS = (
     ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", "ee_link"),
+    ("base_link", "shoulder_link", "upper_arm_link"),
 )
 
 

@@ -1,0 +1,63 @@
+"""Building blocks shared by the methods: conv + LayerNorm + ReLU, spatial soft-argmax,
+coordinate channels, and DAML's temporal adaptation network."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class ConvNormRelu(nn.Module):
+    """Conv, then LayerNorm over (C, H, W) with per-channel affine (GroupNorm with one
+    group), then ReLU: the DAML/MIL convolution block."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 1):
+        super().__init__()
+        self.conv = nn.Conv2d(in_channels, out_channels, kernel_size, stride, padding=kernel_size // 2)
+        self.norm = nn.GroupNorm(1, out_channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.relu(self.norm(self.conv(x)))
+
+
+def add_coordinates(images: torch.Tensor) -> torch.Tensor:
+    """Appends x and y coordinate channels in [-1, 1]: lets convolutions read position."""
+    batch, _, height, width = images.shape
+    ys = torch.linspace(-1.0, 1.0, height, device=images.device, dtype=images.dtype)
+    xs = torch.linspace(-1.0, 1.0, width, device=images.device, dtype=images.dtype)
+    grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+    coordinates = torch.stack([grid_x, grid_y]).expand(batch, 2, height, width)
+    return torch.cat([images, coordinates], dim=1)
+
+
+def spatial_soft_argmax(features: torch.Tensor) -> torch.Tensor:
+    """Expected (x, y) in [-1, 1] of each channel's spatial softmax: B x C x H x W -> B x 2C."""
+    batch, channels, height, width = features.shape
+    attention = torch.softmax(features.reshape(batch, channels, -1), dim=-1).reshape(batch, channels, height, width)
+    xs = torch.linspace(-1.0, 1.0, width, device=features.device, dtype=features.dtype)
+    ys = torch.linspace(-1.0, 1.0, height, device=features.device, dtype=features.dtype)
+    expected_x = (attention.sum(dim=2) * xs).sum(dim=-1)
+    expected_y = (attention.sum(dim=3) * ys).sum(dim=-1)
+    return torch.cat([expected_x, expected_y], dim=1)
+
+
+class TemporalAdaptation(nn.Module):
+    """DAML's learned adaptation objective over a demonstration's frames: two 1-D
+    convolutions over time (32 filters, LayerNorm, ReLU) and a final 1 x 1 convolution whose
+    output O gives L = ||O||^2. The final layer is (W, b) of the paper's Eq. 4. The time
+    kernel is min(10, T): the paper's 10 x 1 kernel on videos of T frames."""
+
+    def __init__(self, in_features: int, frames: int, filters: int = 32):
+        super().__init__()
+        kernel = min(10, frames)
+        self.conv1 = nn.Conv1d(in_features, filters, kernel, padding="same")
+        self.norm1 = nn.GroupNorm(1, filters)
+        self.conv2 = nn.Conv1d(filters, filters, kernel, padding="same")
+        self.norm2 = nn.GroupNorm(1, filters)
+        self.output = nn.Conv1d(filters, filters, 1)
+
+    def forward(self, sequence: torch.Tensor) -> torch.Tensor:
+        """B x features x T -> adaptation output O, B x filters x T."""
+        hidden = torch.relu(self.norm1(self.conv1(sequence)))
+        hidden = torch.relu(self.norm2(self.conv2(hidden)))
+        return self.output(hidden)

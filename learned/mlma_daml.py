@@ -1,0 +1,146 @@
+"""MLMA-DAML and MLMA-DAML++ (the paper's Eq. 4-10), with the adaptation path designed so
+that its gradient can carry the demonstrated bin's appearance.
+
+Structure (paper, Fig. 2): a shallow conv trunk; n attention heads, head k a "Conv Head" of
+kernel 2k+1 (all 3 for the dagger ablation) giving F_k; each head's domain-adaptive module
+(DAML's temporal network) gives AO_k = W_k f_k + b_k on the support demo and
+L_inner = sum_k alpha_k ||AO_k||^2 (Eq. 4, alpha_k of Eq. 5). The FCL head regresses the
+place position from the query; MLMA-DAML++ adds the CL head on F_fused = sum_k alpha_k F_k
+(Eq. 9), an M x M map trained against the one-hot target cell (Eq. 10), L = L_FCL + L_CL.
+
+Our choices where the paper is silent (SPEC 4: plain DAML keypoints stay at chance):
+- f_k, the input of head k's last layer, holds the per-frame soft-argmax keypoints of F_k and
+  a descriptor of F_k pooled where the demo changed most between its first and last frame
+  (a learned attention over F_k(last) - F_k(first)), multiplied channel-wise by a gain g_k.
+- The inner loop adapts only the gains g_k (initialised to 1). d L_inner / d g_k is the
+  pooled descriptor times a learned per-channel factor, so phi's gains carry the target
+  bin's appearance; the query's F_k are scaled by the adapted gains before fusion, so the CL
+  head correlates the query's features with what the demo showed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch import nn
+
+from learned.layers import ConvNormRelu, TemporalAdaptation, add_coordinates, spatial_soft_argmax
+from learned.maml import attention_factors
+
+# Place positions are regressed relative to the middle of the workspace, in decimetres.
+POSITION_OFFSET = (0.42, 0.0, 0.14)
+POSITION_SCALE = 10.0
+
+
+@dataclasses.dataclass
+class MlmaConfig:
+    method: str = "mlma-daml++"  # mlma-daml | mlma-daml++ | mlma-daml++c
+    resolution: int = 64
+    frames: int = 3
+    channels: int = 32  # the paper uses 64
+    num_heads: int = 3  # n
+    decay: float = 0.5  # d
+    fixed_kernel: bool = False  # MLMA-DAML-dagger: every head's kernel is 3
+    grid_size: int = 8
+    fc_hidden: int = 100
+    temporal_filters: int = 32
+    cl_loss: str = "cross_entropy"  # or "mse", the paper's ||O_CL - m||^2
+
+    @property
+    def use_fcl(self) -> bool:
+        return self.method in ("mlma-daml", "mlma-daml++")
+
+    @property
+    def use_cl(self) -> bool:
+        return self.method in ("mlma-daml++", "mlma-daml++c")
+
+    def __post_init__(self):
+        if self.method not in ("mlma-daml", "mlma-daml++", "mlma-daml++c"):
+            raise ValueError(f"unknown MLMA method '{self.method}'")
+        if self.resolution % 4 or self.resolution // 4 < self.grid_size:
+            raise ValueError("resolution must be a multiple of 4 with resolution / 4 >= grid_size")
+        if self.cl_loss not in ("cross_entropy", "mse"):
+            raise ValueError("cl_loss must be 'cross_entropy' or 'mse'")
+
+
+class MlmaDaml(nn.Module):
+    def __init__(self, config: MlmaConfig):
+        super().__init__()
+        self.config = config
+        c = config.channels
+        self.register_buffer("alphas", torch.tensor(attention_factors(config.num_heads, config.decay)))
+        self.trunk = nn.Sequential(ConvNormRelu(3 + 2, c, 3, 2), ConvNormRelu(c, c, 3, 2))
+        kernels = [3 if config.fixed_kernel else 2 * k + 1 for k in range(1, config.num_heads + 1)]
+        self.heads = nn.ModuleList(ConvNormRelu(c, c, kernel) for kernel in kernels)
+        self.change_attention = nn.ModuleList(nn.Conv2d(c, 1, 1) for _ in kernels)
+        self.gains = nn.ParameterList(nn.Parameter(torch.ones(c)) for _ in kernels)
+        self.adaptation = nn.ModuleList(
+            TemporalAdaptation(3 * c, config.frames, config.temporal_filters) for _ in kernels
+        )
+        if config.use_fcl:
+            self.fcl = nn.Sequential(
+                nn.Linear(2 * c, config.fc_hidden), nn.ReLU(),
+                nn.Linear(config.fc_hidden, config.fc_hidden), nn.ReLU(),
+                nn.Linear(config.fc_hidden, 3),
+            )
+        if config.use_cl:
+            self.cl = nn.Sequential(ConvNormRelu(c, c, 3), nn.Conv2d(c, 1, 1))
+
+    @staticmethod
+    def adapted_parameter_names(model: "MlmaDaml") -> tuple[str, ...]:
+        return tuple(f"gains.{k}" for k in range(len(model.gains)))
+
+    def head_features(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4."""
+        shallow = self.trunk(add_coordinates(images))
+        return [head(shallow) for head in self.heads]
+
+    def inner_loss(self, demo: torch.Tensor) -> torch.Tensor:
+        """Eq. 4 on one demonstration: demo T x 3 x R x R."""
+        frames = demo.shape[0]
+        total = demo.new_zeros(())
+        for k, features in enumerate(self.head_features(demo)):
+            change = features[-1] - features[0]
+            attention = torch.softmax(self.change_attention[k](change[None]).flatten(), dim=0)
+            descriptor = (features[-1].flatten(1) * attention).sum(dim=1) * self.gains[k]
+            keypoints = spatial_soft_argmax(features)  # T x 2C
+            sequence = torch.cat([keypoints, descriptor.expand(frames, -1)], dim=1).T[None]
+            output = self.adaptation[k](sequence)
+            total = total + self.alphas[k] * output.pow(2).mean()
+        return total
+
+    def forward(self, images: torch.Tensor, inner: bool = False):
+        """inner=False: query images B x 3 x R x R -> predict(); inner=True: one demo
+        T x 3 x R x R -> inner_loss(). One entry point, so torch.func.functional_call can
+        evaluate either with adapted parameters."""
+        return self.inner_loss(images) if inner else self.predict(images)
+
+    def predict(self, query: torch.Tensor) -> dict[str, torch.Tensor]:
+        """query: B x 3 x R x R -> "position" (B x 3, metres) and/or "grid_logits" (B x M x M)."""
+        features = self.head_features(query)
+        fused = sum(self.alphas[k] * f * self.gains[k][None, :, None, None] for k, f in enumerate(features))
+        outputs = {}
+        if self.config.use_fcl:
+            offset = torch.tensor(POSITION_OFFSET, dtype=query.dtype, device=query.device)
+            outputs["position"] = self.fcl(spatial_soft_argmax(fused)) / POSITION_SCALE + offset
+        if self.config.use_cl:
+            logits = self.cl(fused)
+            m = self.config.grid_size
+            outputs["grid_logits"] = nn.functional.adaptive_avg_pool2d(logits, m)[:, 0]
+        return outputs
+
+
+def outer_loss(config: MlmaConfig, outputs: dict, place_W: torch.Tensor, cell_index: torch.Tensor) -> torch.Tensor:
+    """L_FCL + L_CL (Eq. 8); each term only when the method has that head."""
+    loss = place_W.new_zeros(())
+    if config.use_fcl:
+        loss = loss + ((outputs["position"] - place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
+    if config.use_cl:
+        logits = outputs["grid_logits"].flatten(1)
+        if config.cl_loss == "cross_entropy":
+            loss = loss + nn.functional.cross_entropy(logits, cell_index)
+        else:
+            target = nn.functional.one_hot(cell_index, logits.shape[1]).to(logits.dtype)
+            loss = loss + (logits - target).pow(2).sum(dim=1).mean()
+    return loss

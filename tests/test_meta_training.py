@@ -1,0 +1,105 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from learned.checkpoint import CheckpointError, load_weights
+from learned.cli_meta_train import eval_main, load_run, train_main
+from learned.maml import InnerLoopConfig
+from learned.mlma_daml import MlmaConfig, MlmaDaml
+from learned.task_data import MetaBatch
+from learned.train import meta_loss
+from stack.cli_make_demos import main as make_demos
+
+
+@pytest.fixture(scope="module")
+def tiny_train(tmp_path_factory):
+    out = tmp_path_factory.mktemp("meta") / "train.h5"
+    assert make_demos(["--split", "train", "--tasks", "3", "--scenes-per-task", "2", "--resolution", "32",
+                       "--out", str(out), "--workers", "1"]) == 0
+    return out
+
+
+def _train(data, out, iterations, extra=()):
+    argv = ["--data", str(data), "--out", str(out), "--iterations", str(iterations), "--batch", "2",
+            "--channels", "8", "--save-every", "2", "--seed", "3", *extra]
+    assert train_main(argv) == 0
+
+
+def test_resume_continues_exactly(tiny_train, tmp_path):
+    _train(tiny_train, tmp_path / "straight", 4)
+    _train(tiny_train, tmp_path / "pieces", 2)
+    config = json.loads((tmp_path / "pieces/config.json").read_text())
+    config["train"]["iterations"] = 4
+    (tmp_path / "pieces/config.json").write_text(json.dumps(config))
+    assert train_main(["--out", str(tmp_path / "pieces"), "--resume"]) == 0
+    straight = load_file(str(tmp_path / "straight/model.safetensors"))
+    pieces = load_file(str(tmp_path / "pieces/model.safetensors"))
+    for name in straight:
+        torch.testing.assert_close(straight[name], pieces[name], rtol=0, atol=0)
+
+
+def test_seeded_runs_are_deterministic_and_checkpoints_round_trip(tiny_train, tmp_path):
+    _train(tiny_train, tmp_path / "a", 2)
+    _train(tiny_train, tmp_path / "b", 2)
+    a, b = (load_file(str(tmp_path / f"{k}/model.safetensors")) for k in "ab")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    model_config, _, _ = load_run(tmp_path / "a")
+    model = MlmaDaml(model_config)
+    load_weights(tmp_path / "a", model)
+    assert all(torch.equal(v, a[k]) for k, v in model.state_dict().items())
+    assert eval_main(["--checkpoint", str(tmp_path / "a"), "--data", str(tiny_train), "--json", str(tmp_path / "e.json")]) == 0
+    assert set(json.loads((tmp_path / "e.json").read_text())["success"]) == {"F", "C"}
+
+
+def test_corrupt_or_mismatched_checkpoints_are_one_clear_error(tiny_train, tmp_path, capsys):
+    _train(tiny_train, tmp_path / "run", 2)
+    (tmp_path / "run/model.safetensors").write_bytes(b"garbage")
+    model = MlmaDaml(load_run(tmp_path / "run")[0])
+    with pytest.raises(CheckpointError, match="corrupt weights"):
+        load_weights(tmp_path / "run", model)
+    assert eval_main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train)]) == 2
+    assert "corrupt weights" in capsys.readouterr().err
+    other = MlmaDaml(MlmaConfig(resolution=32, channels=16))
+    _train(tiny_train, tmp_path / "ok", 2)
+    with pytest.raises(CheckpointError, match="shape"):
+        load_weights(tmp_path / "ok", other)
+    with pytest.raises(CheckpointError, match="not a checkpoint"):
+        load_run(tmp_path / "nothing")
+
+
+def test_a_tiny_problem_is_overfitted():
+    torch.manual_seed(0)
+    config = MlmaConfig(resolution=32, channels=8)
+    model = MlmaDaml(config)
+    generator = torch.Generator().manual_seed(1)
+    batch = MetaBatch(
+        support=torch.rand(2, 3, 3, 32, 32, generator=generator),
+        query=torch.rand(2, 3, 32, 32, generator=generator),
+        place_W=torch.tensor([[0.3, 0.2, 0.14], [0.5, -0.2, 0.14]]),
+        cell_index=torch.tensor([9, 50]),
+    )
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    inner = InnerLoopConfig(step_size=1.0)
+    first = meta_loss(model, batch, inner).item()
+    for _ in range(150):
+        loss = meta_loss(model, batch, inner)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert loss.item() < first / 10
+
+
+def test_inner_step_changes_the_prediction():
+    torch.manual_seed(0)
+    model = MlmaDaml(MlmaConfig(resolution=32, channels=8))
+    from learned.train import adapt_to_demo
+    from learned.maml import call
+
+    demo, query = torch.rand(3, 3, 32, 32), torch.rand(1, 3, 32, 32)
+    phi, buffers = adapt_to_demo(model, demo, InnerLoopConfig(step_size=1.0), training=False)
+    before, after = model(query), call(model, phi, buffers, query)
+    assert not torch.allclose(before["grid_logits"], after["grid_logits"])
+    assert np.isfinite(after["position"].detach().numpy()).all()
