@@ -108,3 +108,4 @@ def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
 
 def _import_builtin_predictors() -> None:
     importlib.import_module("learned.baselines")
+    importlib.import_module("learned.mlma_predictor")

@@ -21,10 +21,15 @@ def main(argv=None) -> int:
     parser.add_argument("--predictor", required=True)
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--limit", type=int, help="evaluate only the first N pairs")
+    parser.add_argument("--checkpoint", type=Path, help="for learned predictors")
+    parser.add_argument("--head", choices=("F", "C"), help="which head of an MLMA model predicts")
     parser.add_argument("--json", type=Path, help="write the summary and every pair here")
     args = parser.parse_args(argv)
     try:
-        predictor = make_goal_predictor(args.predictor)
+        kwargs = {"checkpoint": args.checkpoint} if args.checkpoint else {}
+        if args.head:
+            kwargs["head"] = args.head
+        predictor = make_goal_predictor(args.predictor, **kwargs)
         with open_dataset(args.data) as dataset:
             split = dataset.attrs["split"]
             results = evaluate_offline(predictor, dataset, args.limit)

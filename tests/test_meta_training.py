@@ -103,3 +103,18 @@ def test_inner_step_changes_the_prediction():
     before, after = model(query), call(model, phi, buffers, query)
     assert not torch.allclose(before["grid_logits"], after["grid_logits"])
     assert np.isfinite(after["position"].detach().numpy()).all()
+
+
+def test_checkpoint_serves_as_a_goal_predictor(tiny_train, tmp_path):
+    from learned.dataset import open_dataset
+    from learned.evaluation import evaluate_offline
+    from learned.goal_predictor import make_goal_predictor
+
+    _train(tiny_train, tmp_path / "run", 2)
+    with open_dataset(tiny_train) as dataset:
+        for head in ("C", "F"):
+            predictor = make_goal_predictor("mlma-daml++", checkpoint=tmp_path / "run", head=head)
+            results = evaluate_offline(predictor, dataset)
+            assert len(results) == 6 and all(np.isfinite(r.error_m) for r in results)
+    with pytest.raises(ValueError, match="not 'mlma-daml'"):
+        make_goal_predictor("mlma-daml", checkpoint=tmp_path / "run")
