@@ -10,12 +10,15 @@ place position from the query; MLMA-DAML++ adds the CL head on F_fused = sum_k a
 
 Our choices where the paper is silent (SPEC 4: plain DAML keypoints stay at chance):
 - f_k, the input of head k's last layer, holds the per-frame soft-argmax keypoints of F_k and
-  a descriptor of F_k pooled where the demo changed most between its first and last frame
-  (a learned attention over F_k(last) - F_k(first)), multiplied channel-wise by a gain g_k.
+  a descriptor of the first frame's F_k pooled where the demo changed most between its first
+  and last frame (a learned attention over F_k(last) - F_k(first)), standardised across
+  channels and multiplied channel-wise by a gain g_k.
 - The inner loop adapts only the gains g_k (initialised to 1). d L_inner / d g_k is the
   pooled descriptor times a learned per-channel factor, so phi's gains carry the target
-  bin's appearance; the query's F_k are scaled by the adapted gains before fusion, so the CL
-  head correlates the query's features with what the demo showed.
+  bin's appearance; the query's F_k are scaled by the adapted gains before fusion, and the CL
+  head adds an explicit correlation of the gains' departure from 1 with the query's
+  standardised features at every location (SPEC 4: per-channel gains alone stayed at chance;
+  a descriptor correlated with query features learned).
 """
 
 from __future__ import annotations
@@ -73,19 +76,24 @@ class MlmaDaml(nn.Module):
         self.trunk = nn.Sequential(ConvNormRelu(3 + 2, c, 3, 2), ConvNormRelu(c, c, 3, 2))
         kernels = [3 if config.fixed_kernel else 2 * k + 1 for k in range(1, config.num_heads + 1)]
         self.heads = nn.ModuleList(ConvNormRelu(c, c, kernel) for kernel in kernels)
-        self.change_attention = nn.ModuleList(nn.Conv2d(c, 1, 1) for _ in kernels)
-        self.gains = nn.ParameterList(nn.Parameter(torch.ones(c)) for _ in kernels)
+        self.change_attention = nn.ModuleList(nn.Conv2d(c + 3, 1, 1) for _ in kernels)
+        self.change_prior = nn.Parameter(torch.tensor(20.0))
+        # Each F_k also carries the image's colour at its resolution (3 channels), so that
+        # a pooled descriptor holds the bin's colour from the first step of training.
+        width = c + 3
+        self.gains = nn.ParameterList(nn.Parameter(torch.ones(width)) for _ in kernels)
         self.adaptation = nn.ModuleList(
-            TemporalAdaptation(3 * c, config.frames, config.temporal_filters) for _ in kernels
+            TemporalAdaptation(2 * width + width, config.frames, config.temporal_filters) for _ in kernels
         )
         if config.use_fcl:
             self.fcl = nn.Sequential(
-                nn.Linear(2 * c, config.fc_hidden), nn.ReLU(),
+                nn.Linear(2 * width, config.fc_hidden), nn.ReLU(),
                 nn.Linear(config.fc_hidden, config.fc_hidden), nn.ReLU(),
                 nn.Linear(config.fc_hidden, 3),
             )
         if config.use_cl:
-            self.cl = nn.Sequential(ConvNormRelu(c, c, 3), nn.Conv2d(c, 1, 1))
+            self.cl = nn.Sequential(ConvNormRelu(width, c, 3), nn.Conv2d(c, 1, 1))
+            self.correlation_scale = nn.Parameter(torch.tensor(1.0))
 
     @staticmethod
     def adapted_parameter_names(model: "MlmaDaml") -> tuple[str, ...]:
@@ -94,7 +102,8 @@ class MlmaDaml(nn.Module):
     def head_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4."""
         shallow = self.trunk(add_coordinates(images))
-        return [head(shallow) for head in self.heads]
+        colour = nn.functional.avg_pool2d(images, 4)
+        return [torch.cat([head(shallow), colour], dim=1) for head in self.heads]
 
     def inner_loss(self, demo: torch.Tensor) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""
@@ -102,8 +111,16 @@ class MlmaDaml(nn.Module):
         total = demo.new_zeros(())
         for k, features in enumerate(self.head_features(demo)):
             change = features[-1] - features[0]
-            attention = torch.softmax(self.change_attention[k](change[None]).flatten(), dim=0)
-            descriptor = (features[-1].flatten(1) * attention).sum(dim=1) * self.gains[k]
+            # A prior on top of the learned attention: where the image's colour changed.
+            colour_change = change[-3:].pow(2).sum(dim=0).flatten()
+            logits = self.change_attention[k](change[None]).flatten() + self.change_prior * colour_change
+            attention = torch.softmax(logits, dim=0)
+            # Pooled from the first frame, where the demo ends: the bin as it looked before the
+            # object and the hand covered it (SPEC 4's measured relational recipe).
+            pooled = (features[0].flatten(1) * attention).sum(dim=1)
+            # Standardised across channels, so the inner gradient carries what makes this
+            # demo's target differ from any other, not the mean response all demos share.
+            descriptor = (pooled - pooled.mean()) / (pooled.std() + 1e-5) * self.gains[k]
             keypoints = spatial_soft_argmax(features)  # T x 2C
             sequence = torch.cat([keypoints, descriptor.expand(frames, -1)], dim=1).T[None]
             output = self.adaptation[k](sequence)
@@ -125,10 +142,21 @@ class MlmaDaml(nn.Module):
             offset = torch.tensor(POSITION_OFFSET, dtype=query.dtype, device=query.device)
             outputs["position"] = self.fcl(spatial_soft_argmax(fused)) / POSITION_SCALE + offset
         if self.config.use_cl:
-            logits = self.cl(fused)
+            logits = self.cl(fused) + self.correlation_scale * self._gain_correlation(features)
             m = self.config.grid_size
             outputs["grid_logits"] = nn.functional.adaptive_avg_pool2d(logits, m)[:, 0]
         return outputs
+
+
+    def _gain_correlation(self, features: list[torch.Tensor]) -> torch.Tensor:
+        """sum_k alpha_k <g_k - 1, F_k(x)>: the gains' departure from 1, which after the inner
+        step is the demo's descriptor times learned factors, correlated with the query's
+        per-location standardised features. B x 1 x H x W."""
+        total = 0.0
+        for k, f in enumerate(features):
+            standardised = (f - f.mean(dim=1, keepdim=True)) / (f.std(dim=1, keepdim=True) + 1e-5)
+            total = total + self.alphas[k] * (standardised * (self.gains[k] - 1.0)[None, :, None, None]).sum(1, keepdim=True)
+        return total
 
 
 def outer_loss(config: MlmaConfig, outputs: dict, place_W: torch.Tensor, cell_index: torch.Tensor) -> torch.Tensor:
