@@ -36,10 +36,9 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from perception.camera_model import KINECT_V2_SQUARE
 from planner.grasp import grasp_height
-from planner.pick_place import PickPlaceOptions, PickPlaceRequest, plan_pick_and_place
+from planner.pick_place import PickPlaceOptions
 from stack.camera import camera_intrinsics, camera_pose
-from stack.episode import planner_limits
-from stack.planning_worlds import build_planning_world
+from stack.planning_worlds import plan_in_scene
 from stack.scenario import CameraSpec, Scenario
 from stack.scene import (
     GRIPPER_OPEN_HALF_GAP,
@@ -247,23 +246,9 @@ def render_robot_demo_and_query(
     scenario: Scenario, options: PickPlaceOptions = PickPlaceOptions()
 ) -> tuple[np.ndarray, np.ndarray]:
     """Robot-domain demo frames (3 x H x W x 3) and the query frame (the first of them)."""
-    approach_world = build_planning_world(scenario)
-    carry = {}
-
-    def make_carry_world(X_GO):
-        carry["world"] = build_planning_world(scenario, X_GO)
-        return carry["world"]
-
     target = scenario.target
-    goal_W = np.array([target.x, target.y, target.height])
-    request = PickPlaceRequest(
-        q_start=np.asarray(scenario.ur5_initial_positions, dtype=float),
-        X_WO=loose_object_resting_pose(scenario.object),
-        object_height=scenario.object.size[2],
-        object_yaw=scenario.object.yaw,
-        goal_W=goal_W,
-    )
-    plan = plan_pick_and_place(approach_world, make_carry_world, request, planner_limits(approach_world), options)
+    scene_plan = plan_in_scene(scenario, np.array([target.x, target.y, target.height]), options)
+    plan = scene_plan.plan
     if not plan.success:
         raise DemoFailure(str(plan.failure))
     scene = build_render_scene(scenario, scenario.camera, with_robot=True)
@@ -273,12 +258,12 @@ def render_robot_demo_and_query(
     q_middle = transfer.value((transfer.start_time() + transfer.end_time()) / 2).ravel()
     plant.SetPositions(context, models.ur5, q_middle)
     plant.SetPositions(context, models.gripper, np.full(2, scenario.object.size[0] / 2))
-    X_WG = carry["world"].tcp_pose(q_middle)
+    X_WG = scene_plan.carry_world.tcp_pose(q_middle)
     scene.set_object_pose(X_WG @ plan.X_GO)
     middle = scene.render()
     plant.SetPositions(context, models.ur5, plan.waypoints["retreat"])
     plant.SetPositions(context, models.gripper, np.full(2, GRIPPER_OPEN_HALF_GAP))
-    X_WPlace = approach_world.tcp_pose(plan.waypoints["place"])
+    X_WPlace = scene_plan.approach_world.tcp_pose(plan.waypoints["place"])
     scene.set_object_pose(object_in_bin_pose(scenario, X_WPlace.translation()[:2]))
     end = scene.render()
     return np.stack([query, middle, end]), query

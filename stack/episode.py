@@ -9,21 +9,15 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from learned.goal_predictor import GoalPredictor, GoalQuery
-from planner.limits import JointLimits, joint_limits_from_plant
-from planner.pick_place import PickPlaceOptions, PickPlaceRequest, plan_pick_and_place
+from planner.pick_place import PickPlaceOptions
 from stack.camera import camera_intrinsics, camera_pose
 from stack.meshcat_view import draw_goal, draw_plan
-from stack.planning_worlds import build_planning_world
+from stack.planning_worlds import plan_in_scene
 from stack.scenario import Scenario
-from stack.scene import loose_object_resting_pose
 from stack.station import DEFAULT_TIME_STEP, build_station, set_initial_state
 from stack.success import RESTING_SPEED, judge_placement
 from stack.timeline import build_timeline
 
-# URDFs carry no acceleration limits. These are the planner's, with velocities at 60% of the
-# URDF's, so that the held object rides without slipping.
-ARM_ACCELERATION_LIMITS = np.full(6, 3.0)
-VELOCITY_SCALE = 0.6
 # Goals outside this box (world, metres) are refused before planning.
 WORKSPACE_LOWER = np.array([-0.2, -0.8, 0.0])
 WORKSPACE_UPPER = np.array([0.9, 0.8, 0.4])
@@ -49,10 +43,6 @@ class EpisodeResult:
         if self.simulation_wall_time_s <= 0:
             return 0.0
         return self.simulated_time_s / self.simulation_wall_time_s
-
-
-def planner_limits(world) -> JointLimits:
-    return joint_limits_from_plant(world.plant, ARM_ACCELERATION_LIMITS).scaled(VELOCITY_SCALE, 1.0)
 
 
 def render_query(station, context, scenario: Scenario) -> GoalQuery:
@@ -109,33 +99,15 @@ def run_episode(
     if problem:
         return finish(goal_W if goal_W.shape == (3,) else None, False, "invalid_goal: " + problem)
 
-    setup_start = time.perf_counter()
-    approach_world = build_planning_world(scenario)
-    setup_time = time.perf_counter() - setup_start
-    request = PickPlaceRequest(
-        q_start=np.asarray(scenario.ur5_initial_positions, dtype=float),
-        X_WO=loose_object_resting_pose(scenario.object),
-        object_height=scenario.object.size[2],
-        object_yaw=scenario.object.yaw,
-        goal_W=goal_W,
-    )
-    carry_worlds = []
-
-    def make_carry_world(X_GO):
-        carry_worlds.append(build_planning_world(scenario, X_GO))
-        return carry_worlds[-1]
-
-    plan = plan_pick_and_place(
-        approach_world, make_carry_world, request, planner_limits(approach_world), options
-    )
-    setup_time += plan.timings_s["carry_world"]
+    scene_plan = plan_in_scene(scenario, goal_W, options)
+    plan, setup_time = scene_plan.plan, scene_plan.setup_time_s
     planning_time = plan.timings_s["ik"] + plan.timings_s["trajopt"] + plan.timings_s["check"]
     if meshcat is not None:
         draw_goal(meshcat, goal_W, target_W)
     if not plan.success:
         return finish(goal_W, False, str(plan.failure), planning_time, setup_time)
     if meshcat is not None:
-        draw_plan(meshcat, plan, {"approach": approach_world, "carry": carry_worlds[-1]})
+        draw_plan(meshcat, plan, scene_plan.worlds)
 
     timeline = build_timeline(plan)
     station.arm_source.UpdateTrajectory(timeline.arm)

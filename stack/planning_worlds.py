@@ -3,7 +3,9 @@ with the object to move either on the table ("approach") or in the hand ("carry"
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import time
 
 import numpy as np
 
@@ -11,6 +13,8 @@ from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from pydrake.math import RigidTransform
 from pydrake.planning import RobotDiagramBuilder
 
+from planner.limits import JointLimits, joint_limits_from_plant
+from planner.pick_place import PickPlaceOptions, PickPlacePlan, PickPlaceRequest, plan_pick_and_place
 from planner.world import PlanningWorld
 from stack.scenario import Scenario
 from stack.scene import (
@@ -21,6 +25,11 @@ from stack.scene import (
     loose_object_resting_pose,
 )
 
+
+# URDFs carry no acceleration limits. These are the planner's, with velocities at 60% of the
+# URDF's, so that the held object rides without slipping.
+ARM_ACCELERATION_LIMITS = np.full(6, 3.0)
+VELOCITY_SCALE = 0.6
 
 # The URDF allows +-2 pi on most joints, so IK could wander to an equivalent configuration
 # two turns away or flip the elbow under the table. The planner keeps to one branch: shoulder
@@ -80,3 +89,41 @@ def build_planning_world(scenario: Scenario, X_GO: RigidTransform | None = None)
         )
     diagram = builder.Build()
     return PlanningWorld(diagram, plant, diagram.CreateDefaultContext(), tcp_frame)
+
+
+def planner_limits(world: PlanningWorld) -> JointLimits:
+    return joint_limits_from_plant(world.plant, ARM_ACCELERATION_LIMITS).scaled(VELOCITY_SCALE, 1.0)
+
+
+@dataclasses.dataclass
+class ScenePlan:
+    plan: PickPlacePlan
+    approach_world: PlanningWorld
+    carry_world: PlanningWorld | None
+    setup_time_s: float  # building the planner's plants
+
+    @property
+    def worlds(self) -> dict[str, PlanningWorld]:
+        return {"approach": self.approach_world, "carry": self.carry_world}
+
+
+def plan_in_scene(scenario: Scenario, goal_W: np.ndarray, options: PickPlaceOptions = PickPlaceOptions()) -> ScenePlan:
+    """Plans moving the scenario's object from where it stands to the goal."""
+    start = time.perf_counter()
+    approach_world = build_planning_world(scenario)
+    setup_time = time.perf_counter() - start
+    carry = []
+
+    def make_carry_world(X_GO):
+        carry.append(build_planning_world(scenario, X_GO))
+        return carry[-1]
+
+    request = PickPlaceRequest(
+        q_start=np.asarray(scenario.ur5_initial_positions, dtype=float),
+        X_WO=loose_object_resting_pose(scenario.object),
+        object_height=scenario.object.size[2],
+        object_yaw=scenario.object.yaw,
+        goal_W=goal_W,
+    )
+    plan = plan_pick_and_place(approach_world, make_carry_world, request, planner_limits(approach_world), options)
+    return ScenePlan(plan, approach_world, carry[-1] if carry else None, setup_time + plan.timings_s["carry_world"])

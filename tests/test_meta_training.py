@@ -81,10 +81,10 @@ def test_a_tiny_problem_is_overfitted():
         place_W=torch.tensor([[0.3, 0.2, 0.14], [0.5, -0.2, 0.14]]),
         cell_index=torch.tensor([9, 50]),
     )
-    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-2)
     inner = InnerLoopConfig(step_size=1.0)
     first = meta_loss(model, batch, inner).item()
-    for _ in range(150):
+    for _ in range(60):
         loss = meta_loss(model, batch, inner)
         optimizer.zero_grad()
         loss.backward()
