@@ -58,6 +58,7 @@ class GoalPrediction:
 
 class GoalPredictor(abc.ABC):
     name: str = "unnamed"
+    needs_demonstration: bool = False
 
     def adapt(self, demonstration) -> None:
         """Adapts to one demonstration; methods without adaptation ignore it."""

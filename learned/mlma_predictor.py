@@ -21,6 +21,7 @@ from perception.grid import cell_to_world, index_to_cell
 
 class MlmaPredictor(GoalPredictor):
     method = "mlma-daml++"
+    needs_demonstration = True
 
     def __init__(self, checkpoint: str | Path, head: str = "C", device: str = "cpu"):
         model_config, train_config, _ = load_run(Path(checkpoint))

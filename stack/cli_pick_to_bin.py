@@ -12,6 +12,8 @@ from pathlib import Path
 
 import stack.predictors  # noqa: F401  (registers the perception-based predictors)
 from learned.goal_predictor import available_goal_predictors, make_goal_predictor
+from perception.augment import AUGMENTATIONS
+from stack.demo_source import demonstration_for
 from stack.episode import EpisodeResult, run_episode
 from stack.scenario import ScenarioError, load_scenario
 from stack.scenario_sampler import SamplingError, sample_scenario
@@ -61,6 +63,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--html", type=Path, help="save Meshcat's recording as one HTML file")
     parser.add_argument("--no-meshcat", action="store_true", help="no live Meshcat (batch runs)")
     parser.add_argument("--time-step", type=float, default=DEFAULT_TIME_STEP)
+    parser.add_argument("--demo-domain", choices=("human", "robot"), default="human",
+                        help="domain of the demo rendered for predictors that need one")
+    parser.add_argument("--noise", choices=AUGMENTATIONS, help="corrupt the demo as test2 does")
+    parser.add_argument("--checkpoint", type=Path, help="checkpoint of a learned predictor")
+    parser.add_argument("--head", choices=("F", "C"), help="which head of an MLMA model predicts")
     parser.add_argument("--list-predictors", action="store_true")
     return parser.parse_args(argv)
 
@@ -79,7 +86,10 @@ def main(argv=None) -> int:
             raise ValueError("--episodes must be at least 1")
         if not 0.0005 <= args.time_step <= 0.01:
             raise ValueError("--time-step must lie in [0.0005, 0.01] s")
-        predictor = make_goal_predictor(args.predictor)
+        kwargs = {"checkpoint": args.checkpoint} if args.checkpoint else {}
+        if args.head:
+            kwargs["head"] = args.head
+        predictor = make_goal_predictor(args.predictor, **kwargs)
         fixed_scenario = load_scenario(args.scenario) if args.scenario else None
         meshcat = None
         if args.html or not args.no_meshcat:
@@ -95,7 +105,10 @@ def main(argv=None) -> int:
             scenario = fixed_scenario or sample_scenario(seed)
             if meshcat is not None:
                 meshcat.Delete()
-            result = run_episode(scenario, predictor, meshcat, args.time_step)
+            demonstration = (
+                demonstration_for(scenario, args.demo_domain, args.noise) if predictor.needs_demonstration else None
+            )
+            result = run_episode(scenario, predictor, meshcat, args.time_step, demonstration=demonstration)
             results.append(result)
             print(format_result(index, args.episodes, result), flush=True)
             if args.html:

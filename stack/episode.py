@@ -8,7 +8,7 @@ import time
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from learned.goal_predictor import GoalPredictor, GoalQuery
+from learned.goal_predictor import Demonstration, GoalPredictor, GoalQuery
 from planner.pick_place import PickPlaceOptions
 from stack.camera import camera_intrinsics, camera_pose
 from stack.meshcat_view import draw_goal, draw_plan
@@ -45,7 +45,7 @@ class EpisodeResult:
         return self.simulated_time_s / self.simulation_wall_time_s
 
 
-def render_query(station, context, scenario: Scenario) -> GoalQuery:
+def render_query(station, context, scenario: Scenario, demonstration: Demonstration | None = None) -> GoalQuery:
     camera_context = station.camera.GetMyContextFromRoot(context)
     rgb = np.array(station.camera.color_image_output_port().Eval(camera_context).data)[:, :, :3]
     depth = np.array(station.camera.depth_image_32F_output_port().Eval(camera_context).data)[:, :, 0]
@@ -55,6 +55,7 @@ def render_query(station, context, scenario: Scenario) -> GoalQuery:
         depth=depth.astype(np.float32),
         K=camera_intrinsics(scenario.camera).K,
         X_WC=camera_pose(scenario.camera),
+        demonstration=demonstration,
         privileged_target_W=bins[scenario.target_bin],
         privileged_bin_centres_W=bins,
     )
@@ -77,6 +78,7 @@ def run_episode(
     meshcat=None,
     time_step: float = DEFAULT_TIME_STEP,
     options: PickPlaceOptions = PickPlaceOptions(),
+    demonstration: Demonstration | None = None,
 ) -> EpisodeResult:
     wall_start = time.perf_counter()
     station = build_station(scenario, meshcat, time_step)
@@ -93,7 +95,9 @@ def run_episode(
             simulation_wall_time_s=sim_wall, wall_time_s=time.perf_counter() - wall_start,
         )
 
-    prediction = predictor.predict(render_query(station, context, scenario))
+    if predictor.needs_demonstration and demonstration is None:
+        raise ValueError(f"predictor '{predictor.name}' needs a demonstration")
+    prediction = predictor.predict(render_query(station, context, scenario, demonstration))
     goal_W = np.asarray(prediction.position_W, dtype=float)
     problem = validate_goal(goal_W)
     if problem:

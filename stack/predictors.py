@@ -17,6 +17,8 @@ class ColorMatchPredictor(GoalPredictor):
     """Finds the demonstrated bin's colour in the query image; falls back to the image
     centre's ray when the colour is not found (which usually fails, as it should)."""
 
+    needs_demonstration = True
+
     def predict(self, query: GoalQuery) -> GoalPrediction:
         if query.demonstration is None:
             raise ValueError("color-match needs a demonstration")

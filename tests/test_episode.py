@@ -104,3 +104,24 @@ def test_wilson_interval_brackets_the_rate():
     low, high = wilson_interval(49, 50)
     assert low < 0.98 < high and high <= 1.0
     assert wilson_interval(0, 10)[0] == 0.0
+
+
+@pytest.mark.parametrize("domain", ["human", "robot"])
+def test_demonstrations_are_rendered_from_another_scene_of_the_task(scenario_seed0, domain):
+    from stack.demo_source import demonstration_for, task_of
+
+    demo = demonstration_for(scenario_seed0, domain, noise="gaussian_noise" if domain == "human" else None)
+    assert demo.frames.shape == (3, 128, 128, 3) and demo.domain == domain
+    assert task_of(scenario_seed0).shape == scenario_seed0.target.shape
+    with pytest.raises(ValueError, match="demo domain"):
+        demonstration_for(scenario_seed0, "alien")
+
+
+def test_color_match_closes_the_loop_from_a_human_demo(capsys):
+    assert main(["--predictor", "color-match", "--episodes", "1", "--seed", "0", "--no-meshcat"]) == 0
+    assert "episode 1/1 seed 0" in capsys.readouterr().out
+
+
+def test_a_predictor_that_needs_a_demo_is_refused_without_one(scenario_seed0):
+    with pytest.raises(ValueError, match="needs a demonstration"):
+        run_episode(scenario_seed0, make_goal_predictor("color-match"))

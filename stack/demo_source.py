@@ -1,0 +1,52 @@
+"""Demonstrations for a closed-loop episode: rendered on the fly from another scene of the
+same task (the target bin's appearance), in the human or the robot domain."""
+
+from __future__ import annotations
+
+import colorsys
+import dataclasses
+
+import numpy as np
+
+from learned.goal_predictor import Demonstration
+from perception.augment import AUGMENTATIONS, augment
+from stack.camera import camera_intrinsics, camera_pose
+from stack.demos import HUMAN_CAMERA, DemoFailure, HumanLook, render_human_demo, render_robot_demo_and_query
+from stack.scenario import Scenario
+from stack.scenario_sampler import SamplingError, sample_scenario
+from stack.tasks import Appearance
+
+DEMO_SEED_OFFSET = 7_919_000
+
+
+def task_of(scenario: Scenario) -> Appearance:
+    """The task a scene shows: its target bin's colour (HSV) and shape."""
+    target = scenario.target
+    hue, saturation, value = colorsys.rgb_to_hsv(*target.rgba[:3])
+    return Appearance(hue, saturation, value, target.shape)
+
+
+def demonstration_for(scenario: Scenario, domain: str, noise: str | None = None, attempts: int = 6) -> Demonstration:
+    """A 3-frame demo of the scenario's task in a different scene, seeded by the scenario."""
+    if domain not in ("human", "robot"):
+        raise ValueError(f"demo domain must be 'human' or 'robot', got '{domain}'")
+    if noise is not None and noise not in AUGMENTATIONS:
+        raise ValueError(f"unknown noise '{noise}'; known: {', '.join(AUGMENTATIONS)}")
+    camera = scenario.camera
+    human_camera = dataclasses.replace(HUMAN_CAMERA, width=camera.width, height=camera.height)
+    for attempt in range(attempts):
+        seed = DEMO_SEED_OFFSET + 1000 * scenario.seed + attempt
+        try:
+            scene = sample_scenario(seed, task=task_of(scenario), camera=camera, extra_cameras=(human_camera,))
+            if domain == "human":
+                frames = render_human_demo(scene, HumanLook.sample(np.random.default_rng(seed)), human_camera)
+                demo_camera = human_camera
+            else:
+                frames, _ = render_robot_demo_and_query(scene)
+                demo_camera = camera
+        except (SamplingError, DemoFailure):
+            continue
+        if noise is not None:
+            frames = augment(frames, noise, seed)
+        return Demonstration(frames, domain, camera_intrinsics(demo_camera).K, camera_pose(demo_camera))
+    raise ValueError(f"no demonstration scene found for seed {scenario.seed}")
