@@ -8,9 +8,8 @@ import time
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from learned.goal_predictor import Demonstration, GoalPredictor, GoalQuery
+from learned.goal_predictor import Demonstration, GoalPredictor
 from planner.pick_place import PickPlaceOptions
-from stack.camera import camera_intrinsics, camera_pose
 from stack.meshcat_view import draw_goal, draw_plan
 from stack.planning_worlds import plan_in_scene
 from stack.scenario import Scenario
@@ -45,22 +44,6 @@ class EpisodeResult:
         return self.simulated_time_s / self.simulation_wall_time_s
 
 
-def render_query(station, context, scenario: Scenario, demonstration: Demonstration | None = None) -> GoalQuery:
-    camera_context = station.camera.GetMyContextFromRoot(context)
-    rgb = np.array(station.camera.color_image_output_port().Eval(camera_context).data)[:, :, :3]
-    depth = np.array(station.camera.depth_image_32F_output_port().Eval(camera_context).data)[:, :, 0]
-    bins = np.array([[b.x, b.y, b.height] for b in scenario.bins])
-    return GoalQuery(
-        rgb=np.ascontiguousarray(rgb, dtype=np.uint8),
-        depth=depth.astype(np.float32),
-        K=camera_intrinsics(scenario.camera).K,
-        X_WC=camera_pose(scenario.camera),
-        demonstration=demonstration,
-        privileged_target_W=bins[scenario.target_bin],
-        privileged_bin_centres_W=bins,
-    )
-
-
 def validate_goal(goal_W) -> str | None:
     goal_W = np.asarray(goal_W, dtype=float)
     if goal_W.shape != (3,):
@@ -81,7 +64,7 @@ def run_episode(
     demonstration: Demonstration | None = None,
 ) -> EpisodeResult:
     wall_start = time.perf_counter()
-    station = build_station(scenario, meshcat, time_step)
+    station = build_station(scenario, meshcat, time_step, predictor)
     context = station.diagram.CreateDefaultContext()
     set_initial_state(station, context, scenario)
     target_W = np.array([scenario.target.x, scenario.target.y, scenario.target.height])
@@ -89,7 +72,7 @@ def run_episode(
     def finish(goal, success, reason, planning=0.0, setup=0.0, simulated=0.0, sim_wall=0.0):
         return EpisodeResult(
             seed=scenario.seed, predictor=predictor.name, target_bin=scenario.target_bin,
-            goal_W=None if goal is None else np.asarray(goal, dtype=float).tolist(),
+            goal_W=np.asarray(goal, dtype=float).tolist() if goal is not None and np.all(np.isfinite(goal)) else None,
             success=success, failure_reason=reason, planning_time_s=planning,
             planning_setup_time_s=setup, simulated_time_s=simulated,
             simulation_wall_time_s=sim_wall, wall_time_s=time.perf_counter() - wall_start,
@@ -97,11 +80,12 @@ def run_episode(
 
     if predictor.needs_demonstration and demonstration is None:
         raise ValueError(f"predictor '{predictor.name}' needs a demonstration")
-    prediction = predictor.predict(render_query(station, context, scenario, demonstration))
-    goal_W = np.asarray(prediction.position_W, dtype=float)
+    station.goal_system.set_demonstration(demonstration)
+    goal_context = station.goal_system.GetMyContextFromRoot(context)
+    goal_W = station.goal_system.GetOutputPort("goal_position").Eval(goal_context).copy()
     problem = validate_goal(goal_W)
     if problem:
-        return finish(goal_W if goal_W.shape == (3,) else None, False, "invalid_goal: " + problem)
+        return finish(goal_W, False, "invalid_goal: " + problem)
 
     scene_plan = plan_in_scene(scenario, goal_W, options)
     plan, setup_time = scene_plan.plan, scene_plan.setup_time_s

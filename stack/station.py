@@ -12,7 +12,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from stack.camera import add_rgbd_camera
+from stack.camera import add_rgbd_camera, camera_intrinsics, camera_pose
+from stack.goal_system import LearnedGoalSystem
 from stack.control import GravityCompensation, set_pd_gains
 from stack.scenario import Scenario
 from stack.scene import (
@@ -37,14 +38,19 @@ class Station:
     models: RobotModels
     object_body: object
     camera: object
+    goal_system: object | None
     arm_source: TrajectorySource
     gripper_source: TrajectorySource
     visualizer: MeshcatVisualizer | None
 
 
 def build_station(
-    scenario: Scenario, meshcat: Meshcat | None = None, time_step: float = DEFAULT_TIME_STEP
+    scenario: Scenario,
+    meshcat: Meshcat | None = None,
+    time_step: float = DEFAULT_TIME_STEP,
+    predictor=None,
 ) -> Station:
+    """With a predictor, a LearnedGoalSystem reads the robot camera and offers the goal."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(
@@ -84,6 +90,21 @@ def build_station(
     builder.Connect(no_force.get_output_port(), plant.get_actuation_input_port(models.gripper))
 
     camera = add_rgbd_camera(builder, scene_graph, scenario.camera)
+    goal_system = None
+    if predictor is not None:
+        bins = np.array([[b.x, b.y, b.height] for b in scenario.bins])
+        goal_system = builder.AddNamedSystem(
+            "learned_goal_system",
+            LearnedGoalSystem(
+                predictor, camera_intrinsics(scenario.camera).K, camera_pose(scenario.camera),
+                privileged={
+                    "privileged_target_W": bins[scenario.target_bin],
+                    "privileged_bin_centres_W": bins,
+                },
+            ),
+        )
+        builder.Connect(camera.color_image_output_port(), goal_system.GetInputPort("robot_camera_rgb"))
+        builder.Connect(camera.depth_image_32F_output_port(), goal_system.GetInputPort("robot_camera_depth"))
     visualizer = None
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(
@@ -91,8 +112,8 @@ def build_station(
         )
     diagram = builder.Build()
     return Station(
-        diagram, plant, scene_graph, models, object_body, camera, arm_source, gripper_source,
-        visualizer,
+        diagram, plant, scene_graph, models, object_body, camera, goal_system, arm_source,
+        gripper_source, visualizer,
     )
 
 

@@ -3,7 +3,6 @@ from pydrake.math import RigidTransform
 
 from perception.camera_model import REALSENSE_D435_COLOR, REALSENSE_D435_SQUARE, look_at, project_points
 from stack.camera import camera_intrinsics
-from stack.episode import render_query
 from stack.station import build_station, set_initial_state
 
 
@@ -30,11 +29,13 @@ def test_robot_camera_renders_colour_and_depth_on_demand(scenario_seed0):
     station = build_station(scenario_seed0)
     context = station.diagram.CreateDefaultContext()
     set_initial_state(station, context, scenario_seed0)
-    query = render_query(station, context, scenario_seed0)
-    assert query.rgb.shape == (128, 128, 3) and query.rgb.dtype == np.uint8
-    assert query.rgb.reshape(-1, 3).std(axis=0).max() > 10  # not a blank frame
+    camera_context = station.camera.GetMyContextFromRoot(context)
+    rgb = np.array(station.camera.color_image_output_port().Eval(camera_context).data)[:, :, :3]
+    depth = np.array(station.camera.depth_image_32F_output_port().Eval(camera_context).data)[:, :, 0]
+    assert rgb.shape == (128, 128, 3) and rgb.dtype == np.uint8
+    assert rgb.reshape(-1, 3).std(axis=0).max() > 10  # not a blank frame
     # The optical axis hits the table at the camera's target: depth there is its distance.
     camera = scenario_seed0.camera
     expected = np.linalg.norm(np.array(camera.eye) - camera.target)
-    centre_depth = query.depth[63:65, 63:65].mean()
+    centre_depth = depth[63:65, 63:65].mean()
     assert abs(centre_depth - expected) < 0.1

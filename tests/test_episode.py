@@ -48,7 +48,7 @@ def test_unreachable_goal_fails_safely_without_simulating(scenario_seed0):
     assert result.simulated_time_s == 0.0
 
 
-@pytest.mark.parametrize("goal", [[np.nan, 0.0, 0.1], [3.0, 0.0, 0.1]])
+@pytest.mark.parametrize("goal", [[np.nan, 0.0, 0.1], [3.0, 0.0, 0.1], [0.4, 0.1]])
 def test_invalid_goal_is_rejected_before_planning(scenario_seed0, goal):
     result = run_episode(scenario_seed0, FixedGoal(goal))
     assert result.failure_reason.startswith("invalid_goal")
@@ -125,3 +125,23 @@ def test_color_match_closes_the_loop_from_a_human_demo(capsys):
 def test_a_predictor_that_needs_a_demo_is_refused_without_one(scenario_seed0):
     with pytest.raises(ValueError, match="needs a demonstration"):
         run_episode(scenario_seed0, make_goal_predictor("color-match"))
+
+
+def test_goal_port_carries_what_the_predictor_returned(scenario_seed0):
+    from stack.station import build_station, set_initial_state
+
+    goal = np.array([0.41, -0.12, 0.08])
+    station = build_station(scenario_seed0, predictor=FixedGoal(goal))
+    context = station.diagram.CreateDefaultContext()
+    set_initial_state(station, context, scenario_seed0)
+    system_context = station.goal_system.GetMyContextFromRoot(context)
+    np.testing.assert_allclose(station.goal_system.GetOutputPort("goal_position").Eval(system_context), goal)
+    assert station.goal_system.GetOutputPort("goal_head").Eval(system_context) == "fixed"
+    assert np.all(station.goal_system.GetOutputPort("goal_heatmap").Eval(system_context) == 0)
+    oracle = build_station(scenario_seed0, predictor=make_goal_predictor("oracle"))
+    oracle_context = oracle.diagram.CreateDefaultContext()
+    target = scenario_seed0.target
+    np.testing.assert_allclose(
+        oracle.goal_system.GetOutputPort("goal_position").Eval(oracle.goal_system.GetMyContextFromRoot(oracle_context)),
+        [target.x, target.y, target.height],
+    )
