@@ -5,6 +5,7 @@ or wrong-version file, or a field of the wrong shape or dtype, is one clear erro
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -40,18 +41,24 @@ class DatasetError(ValueError):
     """A dataset file that cannot be used; the message names the file and the field."""
 
 
-def write_episodes(path: Path, episodes: list[dict], file_attrs: dict) -> None:
-    """Writes episodes (dicts of EPISODE_FIELDS and EPISODE_ATTRS, plus "id") to `path`
-    through a temporary file and a rename, so a reader never sees a half-written file."""
+@contextlib.contextmanager
+def _atomic_split_file(path: Path, file_attrs: dict):
+    """Yields the "episodes" group of a new file written under a temporary name and renamed
+    into place on success, so a reader never sees a half-written file."""
     path = Path(path)
     temporary = path.with_name(path.name + ".tmp")
     with h5py.File(temporary, "w") as file:
         for key, value in file_attrs.items():
             file.attrs[key] = value
-        group = file.create_group("episodes")
+        yield file.create_group("episodes")
+    os.replace(temporary, path)
+
+
+def write_episodes(path: Path, episodes: list[dict], file_attrs: dict) -> None:
+    """Writes episodes (dicts of EPISODE_FIELDS and EPISODE_ATTRS, plus "id") to `path`."""
+    with _atomic_split_file(path, file_attrs) as group:
         for episode in episodes:
             _write_episode(group.create_group(f"{episode['id']:06d}"), episode)
-    os.replace(temporary, path)
 
 
 def _write_episode(group: h5py.Group, episode: dict) -> None:
@@ -74,17 +81,11 @@ def _write_episode(group: h5py.Group, episode: dict) -> None:
 
 def merge_files(parts: list[Path], path: Path, file_attrs: dict) -> None:
     """Copies the episodes of part files into one file, atomically."""
-    path = Path(path)
-    temporary = path.with_name(path.name + ".tmp")
-    with h5py.File(temporary, "w") as out:
-        for key, value in file_attrs.items():
-            out.attrs[key] = value
-        group = out.create_group("episodes")
+    with _atomic_split_file(path, file_attrs) as group:
         for part in parts:
             with h5py.File(part, "r") as source:
                 for name in source["episodes"]:
                     source.copy(source["episodes"][name], group, name=name)
-    os.replace(temporary, path)
 
 
 class DemoDataset:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -104,6 +103,3 @@ def head_positions(model: MlmaDaml, outputs: dict, data: TaskData, query_id: int
         positions["C"] = cell_to_world(cell, calibration, BIN_TOP_HEIGHT, data.grid_size)
     return positions
 
-
-def run_directory_is_empty(path: Path) -> bool:
-    return not path.exists() or not any(path.iterdir())

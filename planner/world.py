@@ -40,5 +40,9 @@ class PlanFailure:
 
     REASONS = ("unreachable", "in_collision", "solver_failed", "invalid_goal")
 
+    def __post_init__(self):
+        if self.reason not in self.REASONS:
+            raise ValueError(f"unknown failure reason '{self.reason}'")
+
     def __str__(self) -> str:
         return f"{self.reason}: {self.detail}"

@@ -22,10 +22,10 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
-from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, PrismaticJoint, SpatialInertia, UnitInertia
+from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, SpatialInertia, UnitInertia
 
 from stack.scenario import BinSpec, LooseObjectSpec, Scenario
-from stack.ur5_description import UR5_JOINT_NAMES, ur5_urdf_path
+from stack.ur5_description import ur5_urdf_path
 
 GRIPPER_SDF = Path(__file__).parent / "models/wsg50_gripper.sdf"
 GRIPPER_FINGER_JOINTS = ("left_finger_slider", "right_finger_slider")
@@ -228,10 +228,3 @@ def _rigid_properties() -> ProximityProperties:
     AddRigidHydroelasticProperties(resolution_hint=0.02, properties=properties)
     return properties
 
-
-def ur5_joints(plant: MultibodyPlant, models: RobotModels):
-    return [plant.GetJointByName(name, models.ur5) for name in UR5_JOINT_NAMES]
-
-
-def finger_joints(plant: MultibodyPlant, models: RobotModels) -> list[PrismaticJoint]:
-    return [plant.GetJointByName(name, models.gripper) for name in GRIPPER_FINGER_JOINTS]
