@@ -22,6 +22,7 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
+from perception.calibration import CameraCalibration
 from perception.camera_model import CameraIntrinsics, look_at
 from stack.scenario import CameraSpec
 
@@ -37,6 +38,11 @@ def camera_intrinsics(spec: CameraSpec) -> CameraIntrinsics:
 
 def camera_pose(spec: CameraSpec) -> np.ndarray:
     return look_at(np.array(spec.eye), np.array(spec.target))
+
+
+def camera_calibration(spec: CameraSpec) -> CameraCalibration:
+    intrinsics = camera_intrinsics(spec)
+    return CameraCalibration(intrinsics.K, camera_pose(spec), intrinsics.width, intrinsics.height)
 
 
 def add_renderer(scene_graph) -> None:

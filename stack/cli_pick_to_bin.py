@@ -62,6 +62,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--json", type=Path, help="write per-episode results and a summary here")
     parser.add_argument("--html", type=Path, help="save Meshcat's recording as one HTML file")
     parser.add_argument("--no-meshcat", action="store_true", help="no live Meshcat (batch runs)")
+    parser.add_argument("--plot", type=Path, help="PNG of joint positions and velocities with their limits")
     parser.add_argument("--time-step", type=float, default=DEFAULT_TIME_STEP)
     parser.add_argument("--demo-domain", choices=("human", "robot"), default="human",
                         help="domain of the demo rendered for predictors that need one")
@@ -108,7 +109,10 @@ def main(argv=None) -> int:
             demonstration = (
                 demonstration_for(scenario, args.demo_domain, args.noise) if predictor.needs_demonstration else None
             )
-            result = run_episode(scenario, predictor, meshcat, args.time_step, demonstration=demonstration)
+            plot = html_path_for(args.plot, scenario.seed, args.episodes) if args.plot else None
+            result = run_episode(
+                scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot
+            )
             results.append(result)
             print(format_result(index, args.episodes, result), flush=True)
             if args.html:

@@ -8,9 +8,8 @@ import dataclasses
 import numpy as np
 
 from perception.augment import augment, augmentation_of_test2_copy
-from perception.calibration import CameraCalibration
 from perception.grid import GRID_SIZE, world_to_cell
-from stack.camera import camera_intrinsics, camera_pose
+from stack.camera import camera_calibration, camera_intrinsics, camera_pose
 from stack.demos import (
     HUMAN_CAMERA,
     DemoFailure,
@@ -144,16 +143,11 @@ def _render_scene(job, scenario: Scenario, appearance, domains, human_camera, se
     return episode
 
 
-def robot_calibration(scenario: Scenario) -> CameraCalibration:
-    intrinsics = camera_intrinsics(scenario.camera)
-    return CameraCalibration(intrinsics.K, camera_pose(scenario.camera), intrinsics.width, intrinsics.height)
-
-
 def scene_labels(scenario: Scenario) -> dict:
     """The stored geometry and the labels computed from it."""
     target = scenario.target
     target_centre_W = np.array([target.x, target.y, target.height])
-    calibration = robot_calibration(scenario)
+    calibration = camera_calibration(scenario.camera)
     return {
         "bins_pose": np.array([[b.x, b.y, b.yaw] for b in scenario.bins]),
         "bins_size": np.array([[b.length, b.width, b.height] for b in scenario.bins]),

@@ -10,12 +10,16 @@ from pydrake.systems.analysis import Simulator
 
 from learned.goal_predictor import Demonstration, GoalPredictor
 from planner.pick_place import PickPlaceOptions
-from stack.meshcat_view import draw_goal, draw_plan
-from stack.planning_worlds import plan_in_scene
+from perception.grid import GRID_SIZE
+from stack.camera import camera_calibration
+from stack.meshcat_view import draw_goal, draw_heatmap, draw_plan
+from stack.planning_worlds import plan_in_scene, planner_limits
+from stack.plots import plot_joint_trajectories
 from stack.scenario import Scenario
 from stack.station import DEFAULT_TIME_STEP, build_station, set_initial_state
 from stack.success import RESTING_SPEED, judge_placement
 from stack.timeline import build_timeline
+from stack.ur5_description import ur5_joint_limits, ur5_urdf_path
 
 # Goals outside this box (world, metres) are refused before planning.
 WORKSPACE_LOWER = np.array([-0.2, -0.8, 0.0])
@@ -62,6 +66,7 @@ def run_episode(
     time_step: float = DEFAULT_TIME_STEP,
     options: PickPlaceOptions = PickPlaceOptions(),
     demonstration: Demonstration | None = None,
+    plot_path=None,
 ) -> EpisodeResult:
     wall_start = time.perf_counter()
     station = build_station(scenario, meshcat, time_step, predictor)
@@ -83,6 +88,9 @@ def run_episode(
     station.goal_system.set_demonstration(demonstration)
     goal_context = station.goal_system.GetMyContextFromRoot(context)
     goal_W = station.goal_system.GetOutputPort("goal_position").Eval(goal_context).copy()
+    heatmap = station.goal_system.GetOutputPort("goal_heatmap").Eval(goal_context)
+    if meshcat is not None and np.any(heatmap):
+        draw_heatmap(meshcat, heatmap.reshape(GRID_SIZE, GRID_SIZE), camera_calibration(scenario.camera))
     problem = validate_goal(goal_W)
     if problem:
         return finish(goal_W, False, "invalid_goal: " + problem)
@@ -117,6 +125,12 @@ def run_episode(
         station.visualizer.StopRecording()
         station.visualizer.PublishRecording()
 
+    if plot_path is not None:
+        log = station.ur5_state_log.FindLog(context)
+        urdf_velocity = np.array([v[2] for v in ur5_joint_limits(ur5_urdf_path()).values()])
+        plot_joint_trajectories(
+            log.sample_times(), log.data(), planner_limits(scene_plan.approach_world), urdf_velocity, plot_path
+        )
     plant_context = station.plant.GetMyContextFromRoot(context)
     X_WO = station.plant.EvalBodyPoseInWorld(plant_context, station.object_body)
     success, reason = judge_placement(scenario, X_WO.translation(), object_speed(station, context))

@@ -17,8 +17,9 @@ from pydrake.systems.framework import LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from learned.goal_predictor import Demonstration, GoalPrediction, GoalPredictor, GoalQuery
+from perception.grid import GRID_SIZE
 
-GRID_CELLS = 64
+GRID_CELLS = GRID_SIZE * GRID_SIZE
 
 
 class LearnedGoalSystem(LeafSystem):

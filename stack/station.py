@@ -9,7 +9,7 @@ import numpy as np
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from stack.camera import add_rgbd_camera, camera_intrinsics, camera_pose
@@ -42,6 +42,7 @@ class Station:
     arm_source: TrajectorySource
     gripper_source: TrajectorySource
     visualizer: MeshcatVisualizer | None
+    ur5_state_log: object  # VectorLogSink of the arm's positions and velocities
 
 
 def build_station(
@@ -86,6 +87,7 @@ def build_station(
     builder.Connect(
         gravity.GetOutputPort("ur5_actuation"), plant.get_actuation_input_port(models.ur5)
     )
+    ur5_state_log = LogVectorOutput(plant.get_state_output_port(models.ur5), builder, publish_period=0.01)
     no_force = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
     builder.Connect(no_force.get_output_port(), plant.get_actuation_input_port(models.gripper))
 
@@ -113,7 +115,7 @@ def build_station(
     diagram = builder.Build()
     return Station(
         diagram, plant, scene_graph, models, object_body, camera, goal_system, arm_source,
-        gripper_source, visualizer,
+        gripper_source, visualizer, ur5_state_log,
     )
 
 

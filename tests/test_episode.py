@@ -145,3 +145,20 @@ def test_goal_port_carries_what_the_predictor_returned(scenario_seed0):
         oracle.goal_system.GetOutputPort("goal_position").Eval(oracle.goal_system.GetMyContextFromRoot(oracle_context)),
         [target.x, target.y, target.height],
     )
+
+
+def test_cli_plots_joint_trajectories_with_limits(tmp_path):
+    plot = tmp_path / "joints.png"
+    assert main(["--episodes", "1", "--seed", "1", "--no-meshcat", "--plot", str(plot)]) == 0
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 20_000
+
+
+def test_heatmap_is_drawn_as_quads_over_the_table(scenario_seed0):
+    from stack.camera import camera_calibration
+    from stack.meshcat_view import HEATMAP_PATH, draw_heatmap
+
+    meshcat = Meshcat(MeshcatParams(host="localhost"))
+    heatmap = np.zeros((8, 8))
+    heatmap[2, 5] = 1.0
+    draw_heatmap(meshcat, heatmap, camera_calibration(scenario_seed0.camera))
+    assert meshcat.HasPath(f"/drake/{HEATMAP_PATH}")
