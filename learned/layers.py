@@ -61,3 +61,30 @@ class TemporalAdaptation(nn.Module):
         hidden = torch.relu(self.norm1(self.conv1(sequence)))
         hidden = torch.relu(self.norm2(self.conv2(hidden)))
         return self.output(hidden)
+
+
+def hue_saturation_value(images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """HSV of RGB images (... x 3 x H x W in [0, 1]); hue in [0, 1)."""
+    red, green, blue = images.unbind(-3)
+    brightest, _ = images.max(-3)
+    darkest, _ = images.min(-3)
+    spread = brightest - darkest + 1e-6
+    hue = torch.where(
+        brightest == red,
+        ((green - blue) / spread) % 6,
+        torch.where(brightest == green, (blue - red) / spread + 2, (red - green) / spread + 4),
+    ) / 6
+    return hue, spread / (brightest + 1e-6), brightest
+
+
+def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: int) -> torch.Tensor:
+    """Cells (max-pooled by `pool`) where a saturated colour of `hue` is in the last frame and
+    was not in the first: where the demonstrated object came to rest. 3 x H x W -> H/p x W/p."""
+
+    def of_hue(image):
+        h, s, v = hue_saturation_value(image)
+        distance = torch.minimum((h - hue).abs(), 1 - (h - hue).abs())
+        mask = ((distance < 0.04) & (s > 0.5) & (v > 0.35)).to(image.dtype)
+        return nn.functional.max_pool2d(mask[None, None], pool)[0, 0]
+
+    return of_hue(last) * (1 - of_hue(first))

@@ -10,9 +10,10 @@ place position from the query; MLMA-DAML++ adds the CL head on F_fused = sum_k a
 
 Our choices where the paper is silent (SPEC 4: plain DAML keypoints stay at chance):
 - f_k, the input of head k's last layer, holds the per-frame soft-argmax keypoints of F_k and
-  a descriptor of the first frame's F_k pooled where the demo changed most between its first
-  and last frame (a learned attention over F_k(last) - F_k(first)), standardised across
-  channels and multiplied channel-wise by a gain g_k.
+  a descriptor of the first frame's F_k pooled where the object came to rest: a learned
+  attention over F_k(last) - F_k(first) plus a fixed prior, the cells where the object's
+  colour (the robot knows what it holds) appeared between the first and the last frame; the
+  descriptor is standardised across channels and multiplied channel-wise by a gain g_k.
 - The inner loop adapts only the gains g_k (initialised to 1). d L_inner / d g_k is the
   pooled descriptor times a learned per-channel factor, so phi's gains carry the target
   bin's appearance; the query's F_k are scaled by the adapted gains before fusion, and the CL
@@ -28,7 +29,7 @@ import dataclasses
 import torch
 from torch import nn
 
-from learned.layers import ConvNormRelu, TemporalAdaptation, add_coordinates, spatial_soft_argmax
+from learned.layers import ConvNormRelu, TemporalAdaptation, add_coordinates, colour_appeared, spatial_soft_argmax
 from learned.maml import attention_factors
 
 # Place positions are regressed relative to the middle of the workspace, in decimetres.
@@ -49,6 +50,8 @@ class MlmaConfig:
     fc_hidden: int = 100
     temporal_filters: int = 32
     cl_loss: str = "cross_entropy"  # or "mse", the paper's ||O_CL - m||^2
+    # The robot knows the object it moves: a yellow block (hue 0.14 of the colour circle).
+    object_hue: float = 0.14
 
     @property
     def use_fcl(self) -> bool:
@@ -77,7 +80,7 @@ class MlmaDaml(nn.Module):
         kernels = [3 if config.fixed_kernel else 2 * k + 1 for k in range(1, config.num_heads + 1)]
         self.heads = nn.ModuleList(ConvNormRelu(c, c, kernel) for kernel in kernels)
         self.change_attention = nn.ModuleList(nn.Conv2d(c + 3, 1, 1) for _ in kernels)
-        self.change_prior = nn.Parameter(torch.tensor(20.0))
+        self.change_prior = nn.Parameter(torch.tensor(10.0))
         # Each F_k also carries the image's colour at its resolution (3 channels), so that
         # a pooled descriptor holds the bin's colour from the first step of training.
         width = c + 3
@@ -109,11 +112,11 @@ class MlmaDaml(nn.Module):
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""
         frames = demo.shape[0]
         total = demo.new_zeros(())
+        appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, 4).flatten()
         for k, features in enumerate(self.head_features(demo)):
             change = features[-1] - features[0]
-            # A prior on top of the learned attention: where the image's colour changed.
-            colour_change = change[-3:].pow(2).sum(dim=0).flatten()
-            logits = self.change_attention[k](change[None]).flatten() + self.change_prior * colour_change
+            # A prior on top of the learned attention: where the object came to rest.
+            logits = self.change_attention[k](change[None]).flatten() + self.change_prior * appeared
             attention = torch.softmax(logits, dim=0)
             # Pooled from the first frame, where the demo ends: the bin as it looked before the
             # object and the hand covered it (SPEC 4's measured relational recipe).
