@@ -135,13 +135,25 @@ def _train(args) -> int:
         if step % train_config.save_every == 0 or step == train_config.iterations:
             if val is not None:
                 pairs = val.pairs[: train_config.validation_pairs]
-                for head, rate in evaluate_pairs(model, val, pairs, SUPPORT_DOMAIN[val.split], train_config.inner, device).items():
+                rates = evaluate_pairs(model, val, pairs, SUPPORT_DOMAIN[val.split], train_config.inner, device)
+                for head, rate in rates.items():
                     writer.add_scalar(f"validation/success_{head}", rate, step)
                     progress.write(f"step {step}: validation success ({head} head) {rate:.3f}")
+                # RUN/best keeps the weights with the best validation success so far.
+                score = max(rates.values())
+                if score > best_score(args.out):
+                    save_checkpoint(args.out / "best", {**run_config, "validation": rates, "step": step}, model)
             save_checkpoint(args.out, run_config, model, optimizer, step, rng)
     progress.close()
     writer.close()
     return 0
+
+
+def best_score(run_directory: Path) -> float:
+    path = run_directory / "best" / "config.json"
+    if not path.is_file():
+        return -1.0
+    return max(json.loads(path.read_text())["validation"].values())
 
 
 def eval_main(argv=None) -> int:

@@ -118,3 +118,10 @@ def test_checkpoint_serves_as_a_goal_predictor(tiny_train, tmp_path):
             assert len(results) == 6 and all(np.isfinite(r.error_m) for r in results)
     with pytest.raises(ValueError, match="not 'mlma-daml'"):
         make_goal_predictor("mlma-daml", checkpoint=tmp_path / "run")
+
+
+def test_validation_keeps_the_best_checkpoint(tiny_train, tmp_path):
+    _train(tiny_train, tmp_path / "run", 4, extra=("--val", str(tiny_train)))
+    best = json.loads((tmp_path / "run/best/config.json").read_text())
+    assert set(best["validation"]) == {"F", "C"} and best["step"] in (2, 4)
+    assert eval_main(["--checkpoint", str(tmp_path / "run/best"), "--data", str(tiny_train)]) == 0
