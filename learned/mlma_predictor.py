@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from learned.checkpoint import load_weights
@@ -14,9 +13,8 @@ from learned.goal_predictor import Demonstration, GoalPrediction, GoalPredictor,
 from learned.maml import call
 from learned.mlma_daml import MlmaDaml
 from learned.task_data import to_images
-from learned.train import BIN_TOP_HEIGHT, adapt_to_demo
+from learned.train import adapt_to_demo, grid_goal
 from perception.calibration import CameraCalibration
-from perception.grid import cell_to_world, index_to_cell
 
 
 class MlmaPredictor(GoalPredictor):
@@ -59,8 +57,7 @@ class MlmaPredictor(GoalPredictor):
         if self.head == "F":
             return GoalPrediction(outputs["position"][0].cpu().numpy().astype(float), head="F", heatmap=heatmap)
         height, width = query.rgb.shape[:2]
-        cell = index_to_cell(int(np.argmax(heatmap)), self.model.config.grid_size)
-        position = cell_to_world(cell, CameraCalibration(query.K, query.X_WC, width, height), BIN_TOP_HEIGHT, self.model.config.grid_size)
+        position = grid_goal(heatmap, CameraCalibration(query.K, query.X_WC, width, height))
         return GoalPrediction(position, head="C", heatmap=heatmap)
 
 

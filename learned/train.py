@@ -98,8 +98,14 @@ def head_positions(model: MlmaDaml, outputs: dict, data: TaskData, query_id: int
     if "position" in outputs:
         positions["F"] = outputs["position"][0].detach().cpu().numpy()
     if "grid_logits" in outputs:
-        cell = index_to_cell(int(outputs["grid_logits"][0].flatten().argmax()), data.grid_size)
         calibration = CameraCalibration(data.robot_K[query_id], data.robot_X_WC[query_id], data.resolution, data.resolution)
-        positions["C"] = cell_to_world(cell, calibration, BIN_TOP_HEIGHT, data.grid_size)
+        positions["C"] = grid_goal(outputs["grid_logits"][0], calibration)
     return positions
+
+
+def grid_goal(grid_scores: torch.Tensor | np.ndarray, calibration: CameraCalibration) -> np.ndarray:
+    """P = T(argmax cell): the CL head's place position on the bin-top plane (Eq. 11)."""
+    grid_size = grid_scores.shape[-1]
+    cell = index_to_cell(int(np.argmax(np.asarray(grid_scores).reshape(-1))), grid_size)
+    return cell_to_world(cell, calibration, BIN_TOP_HEIGHT, grid_size)
 

@@ -45,16 +45,20 @@ def camera_calibration(spec: CameraSpec) -> CameraCalibration:
     return CameraCalibration(intrinsics.K, camera_pose(spec), intrinsics.width, intrinsics.height)
 
 
-def add_renderer(scene_graph) -> None:
+def add_renderer(scene_graph, params: RenderEngineVtkParams | None = None) -> None:
     if not scene_graph.HasRenderer(RENDERER_NAME):
         scene_graph.AddRenderer(
-            RENDERER_NAME, MakeRenderEngineVtk(RenderEngineVtkParams(backend="EGL"))
+            RENDERER_NAME, MakeRenderEngineVtk(params or RenderEngineVtkParams(backend="EGL"))
         )
 
 
-def add_rgbd_camera(builder, scene_graph, spec: CameraSpec, name: str = "robot_camera"):
-    """Adds an RgbdSensor fixed in the world and connects it to the scene graph."""
-    add_renderer(scene_graph)
+def add_rgbd_camera(
+    builder, scene_graph, spec: CameraSpec, name: str = "robot_camera",
+    renderer_params: RenderEngineVtkParams | None = None,
+):
+    """Adds an RgbdSensor fixed in the world and connects it to the scene graph;
+    `renderer_params` (lights, background) apply when this adds the renderer."""
+    add_renderer(scene_graph, renderer_params)
     intrinsics = camera_intrinsics(spec)
     core = RenderCameraCore(
         RENDERER_NAME,

@@ -12,8 +12,7 @@ from pathlib import Path
 import stack.predictors  # noqa: F401  (registers the perception-based predictors)
 from learned.dataset import DatasetError, open_dataset
 from learned.evaluation import evaluate_offline
-from learned.goal_predictor import make_goal_predictor
-from stack.cli_pick_to_bin import wilson_interval
+from stack.cli_pick_to_bin import predictor_from_args, wilson_interval
 
 
 def main(argv=None) -> int:
@@ -26,10 +25,7 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, help="write the summary and every pair here")
     args = parser.parse_args(argv)
     try:
-        kwargs = {"checkpoint": args.checkpoint} if args.checkpoint else {}
-        if args.head:
-            kwargs["head"] = args.head
-        predictor = make_goal_predictor(args.predictor, **kwargs)
+        predictor = predictor_from_args(args)
         with open_dataset(args.data) as dataset:
             split = dataset.attrs["split"]
             results = evaluate_offline(predictor, dataset, args.limit)

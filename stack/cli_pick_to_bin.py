@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import stack.predictors  # noqa: F401  (registers the perception-based predictors)
-from learned.goal_predictor import available_goal_predictors, make_goal_predictor
+from learned.goal_predictor import GoalPredictor, available_goal_predictors, make_goal_predictor
 from perception.augment import AUGMENTATIONS
 from stack.demo_source import demonstration_for
 from stack.episode import EpisodeResult, run_episode
@@ -48,6 +48,14 @@ def summarize(results: list[EpisodeResult]) -> dict:
             if simulated else None
         ),
     }
+
+
+def predictor_from_args(args) -> GoalPredictor:
+    """The predictor named by --predictor, with --checkpoint and --head when given."""
+    kwargs = {"checkpoint": args.checkpoint} if args.checkpoint else {}
+    if args.head:
+        kwargs["head"] = args.head
+    return make_goal_predictor(args.predictor, **kwargs)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -87,10 +95,7 @@ def main(argv=None) -> int:
             raise ValueError("--episodes must be at least 1")
         if not 0.0005 <= args.time_step <= 0.01:
             raise ValueError("--time-step must lie in [0.0005, 0.01] s")
-        kwargs = {"checkpoint": args.checkpoint} if args.checkpoint else {}
-        if args.head:
-            kwargs["head"] = args.head
-        predictor = make_goal_predictor(args.predictor, **kwargs)
+        predictor = predictor_from_args(args)
         fixed_scenario = load_scenario(args.scenario) if args.scenario else None
         meshcat = None
         if args.html or not args.no_meshcat:

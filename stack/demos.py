@@ -19,25 +19,18 @@ import numpy as np
 from pydrake.geometry import (
     Box,
     Capsule,
-    ClippingRange,
-    ColorRenderCamera,
-    DepthRange,
-    DepthRenderCamera,
     LightParameter,
-    MakeRenderEngineVtk,
-    RenderCameraCore,
     RenderEngineVtkParams,
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
 from perception.camera_model import KINECT_V2_SQUARE
 from planner.grasp import grasp_height
 from planner.pick_place import PickPlaceOptions
-from stack.camera import camera_intrinsics, camera_pose
+from stack.camera import add_rgbd_camera
 from stack.planning_worlds import plan_in_scene
 from stack.scenario import CameraSpec, Scenario
 from stack.scene import (
@@ -135,20 +128,7 @@ def build_render_scene(
                            frame="world"),
             LightParameter(type="directional", direction=[0.0, 0.0, -1.0], intensity=0.35, frame="camera"),
         ]
-    scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(params))
-    intrinsics = camera_intrinsics(camera_spec)
-    core = RenderCameraCore(
-        "vtk",
-        CameraInfo(intrinsics.width, intrinsics.height, intrinsics.focal_x, intrinsics.focal_y,
-                   intrinsics.center_x, intrinsics.center_y),
-        ClippingRange(0.05, 10.0),
-        RigidTransform(),
-    )
-    camera = builder.AddSystem(
-        RgbdSensor(scene_graph.world_frame_id(), RigidTransform(camera_pose(camera_spec)),
-                   ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(0.1, 5.0)))
-    )
-    builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
+    camera = add_rgbd_camera(builder, scene_graph, camera_spec, "demo_camera", params)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     scene = RenderScene(diagram, plant, context, camera, object_body, models, arm_bodies)

@@ -158,22 +158,20 @@ def test_corrupted_files_are_rejected_with_a_clear_message(train_file, tmp_path)
         file.attrs["schema_version"] = 99
     with pytest.raises(DatasetError, match="schema_version 99"):
         open_dataset(wrong_version)
-    wrong_dtype = tmp_path / "dtype.h5"
-    shutil.copy(train_file, wrong_dtype)
-    with h5py.File(wrong_dtype, "a") as file:
-        group = file["episodes"][sorted(file["episodes"])[0]]
-        del group["grid_cell"]
-        group["grid_cell"] = np.array([1.5, 2.5])
     with pytest.raises(DatasetError, match="field 'grid_cell' has dtype float64"):
-        open_dataset(wrong_dtype)
-    wrong_shape = tmp_path / "shape.h5"
-    shutil.copy(train_file, wrong_shape)
-    with h5py.File(wrong_shape, "a") as file:
-        group = file["episodes"][sorted(file["episodes"])[0]]
-        del group["query_frame"]
-        group["query_frame"] = np.zeros((10, 10, 3), np.uint8)
+        open_dataset(_with_field_replaced(train_file, tmp_path / "dtype.h5", "grid_cell", np.array([1.5, 2.5])))
     with pytest.raises(DatasetError, match="field 'query_frame' has shape"):
-        open_dataset(wrong_shape)
+        open_dataset(_with_field_replaced(train_file, tmp_path / "shape.h5", "query_frame", np.zeros((10, 10, 3), np.uint8)))
+
+
+def _with_field_replaced(source, path, field, value):
+    """A copy of `source` whose first episode's `field` holds `value`."""
+    shutil.copy(source, path)
+    with h5py.File(path, "a") as file:
+        group = file["episodes"][sorted(file["episodes"])[0]]
+        del group[field]
+        group[field] = value
+    return path
 
 
 def test_make_demos_errors_are_one_line(tmp_path, capsys):
