@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from learned.goal_predictor import GoalPrediction, GoalPredictor, GoalQuery, register_goal_predictor
+from learned.goal_predictor import (
+    GoalPrediction,
+    GoalPredictor,
+    GoalQuery,
+    register_goal_predictor,
+)
 
 
 @register_goal_predictor("oracle")

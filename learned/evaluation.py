@@ -54,14 +54,20 @@ def query_for_pair(support: dict, query: dict, domain: str) -> GoalQuery:
         depth=np.zeros(query["query_frame"].shape[:2], np.float32),
         K=query["robot_camera_K"],
         X_WC=query["robot_camera_X_WC"],
-        demonstration=Demonstration(frames, domain, support.get(f"{domain}_camera_K"), support.get(f"{domain}_camera_X_WC")),
+        demonstration=Demonstration(
+            frames, domain, support.get(f"{domain}_camera_K"), support.get(f"{domain}_camera_X_WC"),
+            place_W=support["place_W"] if domain == "robot" else None,
+        ),
         privileged_target_W=query["target_centre_W"],
         privileged_bin_centres_W=np.column_stack([query["bins_pose"][:, :2], query["bins_size"][:, 2]]),
     )
 
 
-def evaluate_offline(predictor: GoalPredictor, dataset: DemoDataset, limit: int | None = None) -> list[PairResult]:
-    domain = SUPPORT_DOMAIN[dataset.attrs["split"]]
+def evaluate_offline(predictor: GoalPredictor, dataset: DemoDataset, limit: int | None = None,
+                     domain: str | None = None) -> list[PairResult]:
+    """Every evaluation pair of the split; the support demo of the split's domain unless
+    `domain` names another the split stores (the train split has both)."""
+    domain = domain or SUPPORT_DOMAIN[dataset.attrs["split"]]
     results = []
     for support_index, query_index in evaluation_pairs(dataset)[:limit]:
         support, query = dataset.episode(support_index), dataset.episode(query_index)

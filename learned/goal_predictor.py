@@ -10,7 +10,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import importlib
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -23,6 +23,9 @@ class Demonstration:
     domain: str  # "human" or "robot"
     K: np.ndarray | None = None
     X_WC: np.ndarray | None = None
+    # The place position the demonstrator commanded: robot demos carry their actions (MIL's
+    # inner loss clones them); human videos have none.
+    place_W: np.ndarray | None = None
 
     def __post_init__(self):
         if self.frames.ndim != 4 or self.frames.shape[-1] != 3 or self.frames.dtype != np.uint8:
@@ -109,4 +112,4 @@ def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
 
 def _import_builtin_predictors() -> None:
     importlib.import_module("learned.baselines")
-    importlib.import_module("learned.mlma_predictor")
+    importlib.import_module("learned.meta_predictor")

@@ -10,7 +10,7 @@ as a constant, as first-order MAML does.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 import torch
 from torch.func import functional_call, grad

@@ -29,51 +29,63 @@ import dataclasses
 import torch
 from torch import nn
 
-from learned.layers import ConvNormRelu, TemporalAdaptation, add_coordinates, colour_appeared, spatial_soft_argmax
+from learned.layers import (
+    ConvNormRelu,
+    TemporalAdaptation,
+    add_coordinates,
+    colour_appeared,
+    spatial_soft_argmax,
+)
 from learned.maml import attention_factors
+from learned.meta_method import (
+    MetaModel,
+    MethodConfig,
+    fully_connected,
+    position_from_features,
+    register_method,
+)
 
-# Place positions are regressed relative to the middle of the workspace, in decimetres.
-POSITION_OFFSET = (0.42, 0.0, 0.14)
-POSITION_SCALE = 10.0
+MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
 
 
 @dataclasses.dataclass
-class MlmaConfig:
-    method: str = "mlma-daml++"  # mlma-daml | mlma-daml++ | mlma-daml++c
-    resolution: int = 64
-    frames: int = 3
-    channels: int = 32  # the paper uses 64
+class MlmaConfig(MethodConfig):
+    method: str = "mlma-daml++"  # one of MLMA_METHODS
     num_heads: int = 3  # n
     decay: float = 0.5  # d
-    fixed_kernel: bool = False  # MLMA-DAML-dagger: every head's kernel is 3
-    grid_size: int = 8
     fc_hidden: int = 100
     temporal_filters: int = 32
-    cl_loss: str = "cross_entropy"  # or "mse", the paper's ||O_CL - m||^2
     # The robot knows the object it moves: a yellow block (hue 0.14 of the colour circle).
     object_hue: float = 0.14
 
     @property
+    def fixed_kernel(self) -> bool:
+        """MLMA-DAML-dagger (the paper's ablation): every head's kernel is 3."""
+        return self.method == "mlma-daml-dagger"
+
+    @property
     def use_fcl(self) -> bool:
-        return self.method in ("mlma-daml", "mlma-daml++")
+        return self.method != "mlma-daml++c"
 
     @property
     def use_cl(self) -> bool:
         return self.method in ("mlma-daml++", "mlma-daml++c")
 
     def __post_init__(self):
-        if self.method not in ("mlma-daml", "mlma-daml++", "mlma-daml++c"):
+        super().__post_init__()
+        if self.method not in MLMA_METHODS:
             raise ValueError(f"unknown MLMA method '{self.method}'")
-        if self.resolution % 4 or self.resolution // 4 < self.grid_size:
-            raise ValueError("resolution must be a multiple of 4 with resolution / 4 >= grid_size")
-        if self.cl_loss not in ("cross_entropy", "mse"):
-            raise ValueError("cl_loss must be 'cross_entropy' or 'mse'")
 
 
-class MlmaDaml(nn.Module):
+@register_method("mlma-daml++c", MlmaConfig, "MLMA-DAML++ with the CL head only (the paper's ablation)")
+@register_method("mlma-daml++", MlmaConfig, "MLMA-DAML++: attention heads, FCL and CL heads (Eq. 4-11)")
+@register_method("mlma-daml-dagger", MlmaConfig, "MLMA-DAML with every head's kernel 3 (the paper's ablation)")
+@register_method("mlma-daml", MlmaConfig, "MLMA-DAML: n attention heads, weighted inner loss (Eq. 4-6), FCL head")
+class MlmaDaml(MetaModel):
     def __init__(self, config: MlmaConfig):
         super().__init__()
         self.config = config
+        self.output_heads = (("F",) if config.use_fcl else ()) + (("C",) if config.use_cl else ())
         c = config.channels
         self.register_buffer("alphas", torch.tensor(attention_factors(config.num_heads, config.decay)))
         self.trunk = nn.Sequential(ConvNormRelu(3 + 2, c, 3, 2), ConvNormRelu(c, c, 3, 2))
@@ -89,18 +101,13 @@ class MlmaDaml(nn.Module):
             TemporalAdaptation(2 * width + width, config.frames, config.temporal_filters) for _ in kernels
         )
         if config.use_fcl:
-            self.fcl = nn.Sequential(
-                nn.Linear(2 * width, config.fc_hidden), nn.ReLU(),
-                nn.Linear(config.fc_hidden, config.fc_hidden), nn.ReLU(),
-                nn.Linear(config.fc_hidden, 3),
-            )
+            self.fcl = fully_connected(2 * width, config.fc_hidden, 2)
         if config.use_cl:
             self.cl = nn.Sequential(ConvNormRelu(width, c, 3), nn.Conv2d(c, 1, 1))
             self.correlation_scale = nn.Parameter(torch.tensor(1.0))
 
-    @staticmethod
-    def adapted_parameter_names(model: "MlmaDaml") -> tuple[str, ...]:
-        return tuple(f"gains.{k}" for k in range(len(model.gains)))
+    def adapted_parameter_names(self) -> tuple[str, ...]:
+        return tuple(f"gains.{k}" for k in range(len(self.gains)))
 
     def head_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4."""
@@ -108,7 +115,7 @@ class MlmaDaml(nn.Module):
         colour = nn.functional.avg_pool2d(images, 4)
         return [torch.cat([head(shallow), colour], dim=1) for head in self.heads]
 
-    def inner_loss(self, demo: torch.Tensor) -> torch.Tensor:
+    def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""
         frames = demo.shape[0]
         total = demo.new_zeros(())
@@ -130,26 +137,18 @@ class MlmaDaml(nn.Module):
             total = total + self.alphas[k] * output.pow(2).mean()
         return total
 
-    def forward(self, images: torch.Tensor, inner: bool = False):
-        """inner=False: query images B x 3 x R x R -> predict(); inner=True: one demo
-        T x 3 x R x R -> inner_loss(). One entry point, so torch.func.functional_call can
-        evaluate either with adapted parameters."""
-        return self.inner_loss(images) if inner else self.predict(images)
-
-    def predict(self, query: torch.Tensor) -> dict[str, torch.Tensor]:
+    def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         """query: B x 3 x R x R -> "position" (B x 3, metres) and/or "grid_logits" (B x M x M)."""
         features = self.head_features(query)
         fused = sum(self.alphas[k] * f * self.gains[k][None, :, None, None] for k, f in enumerate(features))
         outputs = {}
         if self.config.use_fcl:
-            offset = torch.tensor(POSITION_OFFSET, dtype=query.dtype, device=query.device)
-            outputs["position"] = self.fcl(spatial_soft_argmax(fused)) / POSITION_SCALE + offset
+            outputs["position"] = position_from_features(self.fcl, spatial_soft_argmax(fused))
         if self.config.use_cl:
             logits = self.cl(fused) + self.correlation_scale * self._gain_correlation(features)
             m = self.config.grid_size
             outputs["grid_logits"] = nn.functional.adaptive_avg_pool2d(logits, m)[:, 0]
         return outputs
-
 
     def _gain_correlation(self, features: list[torch.Tensor]) -> torch.Tensor:
         """sum_k alpha_k <g_k - 1, F_k(x)>: the gains' departure from 1, which after the inner
@@ -160,18 +159,3 @@ class MlmaDaml(nn.Module):
             standardised = (f - f.mean(dim=1, keepdim=True)) / (f.std(dim=1, keepdim=True) + 1e-5)
             total = total + self.alphas[k] * (standardised * (self.gains[k] - 1.0)[None, :, None, None]).sum(1, keepdim=True)
         return total
-
-
-def outer_loss(config: MlmaConfig, outputs: dict, place_W: torch.Tensor, cell_index: torch.Tensor) -> torch.Tensor:
-    """L_FCL + L_CL (Eq. 8); each term only when the method has that head."""
-    loss = place_W.new_zeros(())
-    if config.use_fcl:
-        loss = loss + ((outputs["position"] - place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
-    if config.use_cl:
-        logits = outputs["grid_logits"].flatten(1)
-        if config.cl_loss == "cross_entropy":
-            loss = loss + nn.functional.cross_entropy(logits, cell_index)
-        else:
-            target = nn.functional.one_hot(cell_index, logits.shape[1]).to(logits.dtype)
-            loss = loss + (logits - target).pow(2).sum(dim=1).mean()
-    return loss

@@ -10,6 +10,9 @@ import torch
 
 from learned.dataset import open_dataset
 from learned.evaluation import evaluation_pairs
+from learned.meta_method import SupportLabels
+from perception.calibration import CameraCalibration
+from perception.grid import cell_index, world_to_cell
 
 
 @dataclasses.dataclass
@@ -19,6 +22,7 @@ class TaskData:
     grid_size: int
     demos: dict[str, np.ndarray]  # domain -> E x T x R x R x 3 uint8 (zeros where absent)
     has_demo: dict[str, np.ndarray]  # domain -> E bool
+    demo_cell: dict[str, np.ndarray]  # domain -> E: target bin's grid cell in the demo's last frame, -1 unknown
     queries: np.ndarray  # E x R x R x 3 uint8
     place_W: np.ndarray  # E x 3
     target_centre_W: np.ndarray  # E x 3
@@ -29,17 +33,18 @@ class TaskData:
     pairs: list[tuple[int, int]]  # evaluation pairs (support, query)
 
     @staticmethod
-    def load(path) -> "TaskData":
+    def load(path) -> TaskData:
         with open_dataset(path) as dataset:
             resolution, grid = int(dataset.attrs["resolution"]), int(dataset.attrs["grid_size"])
             episodes = [dataset.episode(i) for i in range(len(dataset))]
             pairs = evaluation_pairs(dataset)
             split = dataset.attrs["split"]
         count = len(episodes)
-        demos, has_demo = {}, {}
+        demos, has_demo, demo_cell = {}, {}, {}
         for domain in ("human", "robot"):
             key = f"{domain}_frames"
             has_demo[domain] = np.array([key in e for e in episodes])
+            demo_cell[domain] = np.array([_demo_cell(e, domain, resolution, grid) for e in episodes])
             if has_demo[domain].any():
                 frames = np.zeros((count, 3, resolution, resolution, 3), np.uint8)
                 for i, e in enumerate(episodes):
@@ -47,7 +52,7 @@ class TaskData:
                         frames[i] = e[key]
                 demos[domain] = frames
         return TaskData(
-            split=split, resolution=resolution, grid_size=grid, demos=demos, has_demo=has_demo,
+            split=split, resolution=resolution, grid_size=grid, demos=demos, has_demo=has_demo, demo_cell=demo_cell,
             queries=np.stack([e["query_frame"] for e in episodes]),
             place_W=np.stack([e["place_W"] for e in episodes]),
             target_centre_W=np.stack([e["target_centre_W"] for e in episodes]),
@@ -56,6 +61,40 @@ class TaskData:
             robot_K=np.stack([e["robot_camera_K"] for e in episodes]),
             robot_X_WC=np.stack([e["robot_camera_X_WC"] for e in episodes]),
             pairs=pairs,
+        )
+
+    @staticmethod
+    def load_all(paths) -> TaskData:
+        """Several files of one split and resolution as one (task ids kept apart)."""
+        parts = [TaskData.load(path) for path in paths]
+        first = parts[0]
+        for path, part in zip(paths, parts):
+            if (part.split, part.resolution, part.grid_size) != (first.split, first.resolution, first.grid_size):
+                raise ValueError(f"{path} is a {part.resolution} px {part.split} split; {paths[0]} is a "
+                                 f"{first.resolution} px {first.split} split")
+        if len(parts) == 1:
+            return first
+        offsets = np.cumsum([0] + [len(p.queries) for p in parts[:-1]])
+        task_offsets = np.cumsum([0] + [int(p.task_ids.max()) + 1 for p in parts[:-1]])
+        domains = set().union(*(p.demos for p in parts))
+
+        def frames(domain, part):
+            shape = (len(part.queries), 3, part.resolution, part.resolution, 3)
+            return part.demos.get(domain, np.zeros(shape, np.uint8))
+
+        return TaskData(
+            split=first.split, resolution=first.resolution, grid_size=first.grid_size,
+            demos={d: np.concatenate([frames(d, p) for p in parts]) for d in domains},
+            has_demo={d: np.concatenate([p.has_demo[d] for p in parts]) for d in first.has_demo},
+            demo_cell={d: np.concatenate([p.demo_cell[d] for p in parts]) for d in first.demo_cell},
+            queries=np.concatenate([p.queries for p in parts]),
+            place_W=np.concatenate([p.place_W for p in parts]),
+            target_centre_W=np.concatenate([p.target_centre_W for p in parts]),
+            cell_index=np.concatenate([p.cell_index for p in parts]),
+            task_ids=np.concatenate([p.task_ids + t for p, t in zip(parts, task_offsets)]),
+            robot_K=np.concatenate([p.robot_K for p in parts]),
+            robot_X_WC=np.concatenate([p.robot_X_WC for p in parts]),
+            pairs=[(s + o, q + o) for p, o in zip(parts, offsets) for s, q in p.pairs],
         )
 
     def scenes_by_task(self, domain: str) -> dict[int, np.ndarray]:
@@ -73,12 +112,25 @@ def to_images(frames: np.ndarray, device) -> torch.Tensor:
     return tensor.movedim(-1, -3).float() / 255.0
 
 
+def _demo_cell(episode: dict, domain: str, resolution: int, grid_size: int) -> int:
+    if f"{domain}_camera_K" not in episode:
+        return -1
+    calibration = CameraCalibration(episode[f"{domain}_camera_K"], episode[f"{domain}_camera_X_WC"], resolution, resolution)
+    try:
+        return cell_index(world_to_cell(episode["target_centre_W"], calibration, grid_size), grid_size)
+    except ValueError:  # the target bin is outside this camera's view
+        return -1
+
+
 @dataclasses.dataclass
 class MetaBatch:
     support: torch.Tensor  # B x T x 3 x R x R
     query: torch.Tensor  # B x 3 x R x R
     place_W: torch.Tensor  # B x 3
     cell_index: torch.Tensor  # B
+    support_labels: SupportLabels | None = None
+    # A demo of each query's own scene, where the split has one (TecNets' hinge loss).
+    query_demo: torch.Tensor | None = None
 
 
 def sample_meta_batch(data: TaskData, rng: np.random.Generator, batch: int, domain: str, device) -> MetaBatch:
@@ -98,9 +150,19 @@ def sample_meta_batch(data: TaskData, rng: np.random.Generator, batch: int, doma
 def batch_from_pairs(data: TaskData, pairs: list[tuple[int, int]], domain: str, device) -> MetaBatch:
     support_ids = [s for s, _ in pairs]
     query_ids = [q for _, q in pairs]
+    # Only a robot demo carries the commanded place position (its action).
+    support_place = data.place_W[support_ids] if domain == "robot" else np.full((len(pairs), 3), np.nan)
+    query_demo = None
+    if data.has_demo[domain][query_ids].all():
+        query_demo = to_images(data.demos[domain][query_ids], device)
     return MetaBatch(
         support=to_images(data.demos[domain][support_ids], device),
         query=to_images(data.queries[query_ids], device),
         place_W=torch.tensor(data.place_W[query_ids], dtype=torch.float32, device=device),
         cell_index=torch.tensor(data.cell_index[query_ids], dtype=torch.long, device=device),
+        support_labels=SupportLabels(
+            place_W=torch.tensor(support_place, dtype=torch.float32, device=device),
+            target_cell=torch.tensor(data.demo_cell[domain][support_ids], dtype=torch.long, device=device),
+        ),
+        query_demo=query_demo,
     )

@@ -1,4 +1,5 @@
-"""Meta-training and evaluation of the MLMA methods on the benchmark's splits."""
+"""Meta-training and evaluation of every method on the benchmark's splits: one MAML loop
+(learned.maml) for all; methods without an inner loop read the demo in predict()."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import torch
 
 from learned.evaluation import SUCCESS_RADIUS
 from learned.maml import InnerLoopConfig, adapt, call, module_params
-from learned.mlma_daml import MlmaDaml, outer_loss
+from learned.meta_method import MetaModel, SupportLabels, outer_loss
 from learned.task_data import MetaBatch, TaskData, batch_from_pairs
 from perception.calibration import CameraCalibration
 from perception.grid import cell_to_world, index_to_cell
@@ -23,12 +24,10 @@ class TrainConfig:
     batch: int = 16
     outer_lr: float = 1e-3
     seed: int = 0
-    support_domain: str = "human"
+    support_domain: str = "human"  # MIL trains on robot demos
     save_every: int = 250
     validate_every: int = 250
     validation_pairs: int = 64
-    # The inner loop adapts the heads' gains, which are O(1): a step of 1 (not the paper's
-    # 1e-4 over all weights) lets one step move them.
     inner: InnerLoopConfig = dataclasses.field(
         default_factory=lambda: InnerLoopConfig(steps=1, step_size=1.0, grad_clip=30.0)
     )
@@ -40,52 +39,62 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _inner_loss(model: MlmaDaml):
-    def inner_loss(params, buffers, demo):
-        return call(model, params, buffers, demo, inner=True)
+def _inner_loss(model: MetaModel):
+    def inner_loss(params, buffers, support):
+        demo, labels = support
+        return call(model, params, buffers, demo, mode="inner", support=labels)
 
     return inner_loss
 
 
-def adapt_to_demo(model: MlmaDaml, demo: torch.Tensor, inner: InnerLoopConfig, training: bool):
-    """phi for one demonstration (T x 3 x R x R). Outside training the inner step keeps no
-    graph: evaluation needs phi's values only."""
+def adapt_to_demo(model: MetaModel, demo: torch.Tensor, labels: SupportLabels | None, inner: InnerLoopConfig,
+                  training: bool):
+    """phi for one demonstration (T x 3 x R x R); theta itself for methods without an inner
+    loop. Outside training the inner step keeps no graph: evaluation needs phi's values only."""
     params, buffers = module_params(model)
-    config = dataclasses.replace(inner, adapted=MlmaDaml.adapted_parameter_names(model))
+    names = model.adapted_parameter_names()
     if not training:
-        config = dataclasses.replace(config, first_order=True)
         params = {k: v.detach() for k, v in params.items()}
-    return adapt(_inner_loss(model), params, buffers, demo, config), buffers
+    if not names or inner.steps == 0:
+        return params, buffers
+    config = dataclasses.replace(inner, adapted=names, first_order=inner.first_order or not training)
+    return adapt(_inner_loss(model), params, buffers, (demo, labels), config), buffers
 
 
-def meta_loss(model: MlmaDaml, batch: MetaBatch, inner: InnerLoopConfig) -> torch.Tensor:
-    """Mean over tasks of the outer loss on the query after adapting to the support."""
+def meta_loss(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str = "cross_entropy") -> torch.Tensor:
+    """Mean over tasks of the outer loss on the query after adapting to the support, plus the
+    method's auxiliary losses (on the support demo, and across the batch)."""
+    params, buffers = module_params(model)
     losses = []
     for task in range(batch.support.shape[0]):
-        phi, buffers = adapt_to_demo(model, batch.support[task], inner, training=True)
-        outputs = call(model, phi, buffers, batch.query[task : task + 1])
-        losses.append(
-            outer_loss(model.config, outputs, batch.place_W[task : task + 1], batch.cell_index[task : task + 1])
-        )
-    return torch.stack(losses).mean()
+        labels = batch.support_labels.task(task) if batch.support_labels is not None else None
+        demo = batch.support[task]
+        phi, _ = adapt_to_demo(model, demo, labels, inner, training=True)
+        outputs = call(model, phi, buffers, batch.query[task : task + 1], demo=demo)
+        loss = outer_loss(outputs, batch.place_W[task : task + 1], batch.cell_index[task : task + 1], cl_loss)
+        losses.append(loss + call(model, params, buffers, demo, mode="support", support=labels))
+    return torch.stack(losses).mean() + model.batch_loss(batch.support, batch.query_demo)
 
 
 @torch.no_grad()
-def _predict(model, phi, buffers, query):
-    return call(model, phi, buffers, query)
+def _predict(model, phi, buffers, query, demo):
+    return call(model, phi, buffers, query, demo=demo)
 
 
-def evaluate_pairs(model: MlmaDaml, data: TaskData, pairs, domain: str, inner: InnerLoopConfig, device) -> dict:
+def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: InnerLoopConfig, device) -> dict:
     """Success of each head within SUCCESS_RADIUS (table plane) of the target bin centre."""
+    if model.needs_demo_actions and domain != "robot":
+        raise ValueError(f"{model.config.method} adapts from a demo's actions; {data.split} has {domain} demos without them")
     results = {"F": [], "C": []}
     model.eval()
     for start in range(0, len(pairs), 16):
         chunk = pairs[start : start + 16]
         batch = batch_from_pairs(data, chunk, domain, device)
         for task, (_, query_id) in enumerate(chunk):
+            demo = batch.support[task]
             with torch.enable_grad():
-                phi, buffers = adapt_to_demo(model, batch.support[task], inner, training=False)
-            outputs = _predict(model, phi, buffers, batch.query[task : task + 1])
+                phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(task), inner, training=False)
+            outputs = _predict(model, phi, buffers, batch.query[task : task + 1], demo)
             target = data.target_centre_W[query_id]
             for head, position in head_positions(model, outputs, data, query_id).items():
                 results[head].append(bool(np.linalg.norm(position[:2] - target[:2]) <= SUCCESS_RADIUS))
@@ -93,7 +102,7 @@ def evaluate_pairs(model: MlmaDaml, data: TaskData, pairs, domain: str, inner: I
     return {head: float(np.mean(v)) for head, v in results.items() if v}
 
 
-def head_positions(model: MlmaDaml, outputs: dict, data: TaskData, query_id: int) -> dict[str, np.ndarray]:
+def head_positions(model: MetaModel, outputs: dict, data: TaskData, query_id: int) -> dict[str, np.ndarray]:
     positions = {}
     if "position" in outputs:
         positions["F"] = outputs["position"][0].detach().cpu().numpy()

@@ -11,7 +11,14 @@ import numpy as np
 from learned.goal_predictor import Demonstration
 from perception.augment import AUGMENTATIONS, augment
 from stack.camera import camera_intrinsics, camera_pose
-from stack.demos import HUMAN_CAMERA, DemoFailure, HumanLook, render_human_demo, render_robot_demo_and_query
+from stack.demos import (
+    HUMAN_CAMERA,
+    DemoFailure,
+    HumanLook,
+    place_position,
+    render_human_demo,
+    render_robot_demo_and_query,
+)
 from stack.scenario import Scenario
 from stack.scenario_sampler import SamplingError, sample_scenario
 from stack.tasks import Appearance
@@ -48,5 +55,7 @@ def demonstration_for(scenario: Scenario, domain: str, noise: str | None = None,
             continue
         if noise is not None:
             frames = augment(frames, noise, seed)
-        return Demonstration(frames, domain, camera_intrinsics(demo_camera).K, camera_pose(demo_camera))
+        # A robot demo carries its commanded place position (its action); a human video none.
+        place_W = place_position(scene) if domain == "robot" else None
+        return Demonstration(frames, domain, camera_intrinsics(demo_camera).K, camera_pose(demo_camera), place_W)
     raise ValueError(f"no demonstration scene found for seed {scenario.seed}")

@@ -6,7 +6,8 @@ import torch
 from safetensors.torch import load_file
 
 from learned.checkpoint import CheckpointError, load_weights
-from learned.cli_meta_train import eval_main, load_run, train_main
+from learned.cli_meta_eval import main as eval_main
+from learned.cli_meta_train import load_run, train_main
 from learned.maml import InnerLoopConfig
 from learned.mlma_daml import MlmaConfig, MlmaDaml
 from learned.task_data import MetaBatch
@@ -46,8 +47,7 @@ def test_seeded_runs_are_deterministic_and_checkpoints_round_trip(tiny_train, tm
     _train(tiny_train, tmp_path / "b", 2)
     a, b = (load_file(str(tmp_path / f"{k}/model.safetensors")) for k in "ab")
     assert all(torch.equal(a[k], b[k]) for k in a)
-    model_config, _, _ = load_run(tmp_path / "a")
-    model = MlmaDaml(model_config)
+    model, _, _ = load_run(tmp_path / "a")
     load_weights(tmp_path / "a", model)
     assert all(torch.equal(v, a[k]) for k, v in model.state_dict().items())
     assert eval_main(["--checkpoint", str(tmp_path / "a"), "--data", str(tiny_train), "--json", str(tmp_path / "e.json")]) == 0
@@ -57,7 +57,7 @@ def test_seeded_runs_are_deterministic_and_checkpoints_round_trip(tiny_train, tm
 def test_corrupt_or_mismatched_checkpoints_are_one_clear_error(tiny_train, tmp_path, capsys):
     _train(tiny_train, tmp_path / "run", 2)
     (tmp_path / "run/model.safetensors").write_bytes(b"garbage")
-    model = MlmaDaml(load_run(tmp_path / "run")[0])
+    model = load_run(tmp_path / "run")[0]
     with pytest.raises(CheckpointError, match="corrupt weights"):
         load_weights(tmp_path / "run", model)
     assert eval_main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train)]) == 2
@@ -95,11 +95,11 @@ def test_a_tiny_problem_is_overfitted():
 def test_inner_step_changes_the_prediction():
     torch.manual_seed(0)
     model = MlmaDaml(MlmaConfig(resolution=32, channels=8))
-    from learned.train import adapt_to_demo
     from learned.maml import call
+    from learned.train import adapt_to_demo
 
     demo, query = torch.rand(3, 3, 32, 32), torch.rand(1, 3, 32, 32)
-    phi, buffers = adapt_to_demo(model, demo, InnerLoopConfig(step_size=1.0), training=False)
+    phi, buffers = adapt_to_demo(model, demo, None, InnerLoopConfig(step_size=1.0), training=False)
     before, after = model(query), call(model, phi, buffers, query)
     assert not torch.allclose(before["grid_logits"], after["grid_logits"])
     assert np.isfinite(after["position"].detach().numpy()).all()
@@ -116,7 +116,7 @@ def test_checkpoint_serves_as_a_goal_predictor(tiny_train, tmp_path):
             predictor = make_goal_predictor("mlma-daml++", checkpoint=tmp_path / "run", head=head)
             results = evaluate_offline(predictor, dataset)
             assert len(results) == 6 and all(np.isfinite(r.error_m) for r in results)
-    with pytest.raises(ValueError, match="not 'mlma-daml'"):
+    with pytest.raises(CheckpointError, match="not 'mlma-daml'"):
         make_goal_predictor("mlma-daml", checkpoint=tmp_path / "run")
 
 

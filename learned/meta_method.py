@@ -1,0 +1,169 @@
+"""What every meta-learned goal model provides, the registry that names the methods, and the
+outer loss they share.
+
+A model answers three calls, all through `forward` so that `torch.func.functional_call` can
+evaluate any of them with adapted parameters phi:
+- mode "inner": the inner loss on one support demonstration (MAML methods only);
+- mode "support": an auxiliary loss on the support demonstration, evaluated with theta
+  (TaR-MIL's target recognition; zero for the others);
+- mode "predict": the outputs on query images, "position" (the FCL head, metres) and/or
+  "grid_logits" (the CL head, B x M x M); methods without an inner loop read the demo here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import torch
+from torch import nn
+
+# Place positions are regressed relative to the middle of the workspace, in decimetres.
+POSITION_OFFSET = (0.42, 0.0, 0.14)
+POSITION_SCALE = 10.0
+
+
+@dataclasses.dataclass
+class SupportLabels:
+    """What a method may know of the support scene besides its frames, one row per task.
+    place_W: the place position the demonstrator commanded (robot demos carry their actions;
+    MIL's behaviour-cloning inner loss needs it). target_cell: the target bin's grid cell in
+    the demo's last frame (training supervision for TaR-MIL's target recognition; -1 unknown)."""
+
+    place_W: torch.Tensor  # B x 3
+    target_cell: torch.Tensor  # B, long
+
+    def task(self, index: int) -> SupportLabels:
+        return SupportLabels(self.place_W[index], self.target_cell[index])
+
+
+@dataclasses.dataclass
+class MethodConfig:
+    """Fields every method has; each method's config extends it."""
+
+    method: str = ""
+    resolution: int = 64
+    frames: int = 3
+    channels: int = 32  # the papers use 64
+    grid_size: int = 8
+    cl_loss: str = "cross_entropy"  # or "mse", the paper's ||O_CL - m||^2
+
+    def __post_init__(self):
+        if self.resolution % 4 or self.resolution // 4 < self.grid_size:
+            raise ValueError("resolution must be a multiple of 4 with resolution / 4 >= grid_size")
+        if self.cl_loss not in ("cross_entropy", "mse"):
+            raise ValueError("cl_loss must be 'cross_entropy' or 'mse'")
+
+
+class MetaModel(nn.Module):
+    """Base of every method's network; subclasses set `output_heads` and implement predict()."""
+
+    output_heads: tuple[str, ...] = ("F",)
+    # The support domain the method trains on (MIL's inner loss needs a robot demo's actions).
+    training_domain: str = "human"
+    needs_demo_actions: bool = False
+
+    def adapted_parameter_names(self) -> tuple[str, ...]:
+        """Parameters the inner loop adapts; empty for methods without one."""
+        return ()
+
+    def inner_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
+        raise NotImplementedError(f"{type(self).__name__} has no inner loop")
+
+    def support_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
+        return demo.new_zeros(())
+
+    def predict(self, query: torch.Tensor, demo: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def batch_loss(self, support: torch.Tensor, query_demo: torch.Tensor | None) -> torch.Tensor:
+        """A loss across the meta-batch's tasks, with theta (TecNets' hinge loss); zero here."""
+        return support.new_zeros(())
+
+    def forward(self, images: torch.Tensor, mode: str = "predict", demo=None, support=None):
+        if mode == "inner":
+            return self.inner_loss(images, support)
+        if mode == "support":
+            return self.support_loss(images, support)
+        return self.predict(images, demo)
+
+
+@dataclasses.dataclass
+class RegisteredMethod:
+    name: str
+    config_type: type
+    model_type: type
+    description: str
+
+
+METHODS: dict[str, RegisteredMethod] = {}
+
+
+def register_method(name: str, config_type: type, description: str) -> Callable[[type], type]:
+    def decorator(model_type: type) -> type:
+        if name in METHODS:
+            raise ValueError(f"method '{name}' is registered twice")
+        METHODS[name] = RegisteredMethod(name, config_type, model_type, description)
+        return model_type
+
+    return decorator
+
+
+def method_names() -> list[str]:
+    _import_methods()
+    return sorted(METHODS)
+
+
+def method_entry(name: str) -> RegisteredMethod:
+    _import_methods()
+    if name not in METHODS:
+        raise ValueError(f"unknown method '{name}'; known: {', '.join(sorted(METHODS))}")
+    return METHODS[name]
+
+
+def build_model(method: str, **config_fields) -> MetaModel:
+    entry = method_entry(method)
+    config = entry.config_type(method=method, **config_fields)
+    return entry.model_type(config)
+
+
+def config_fields_of(method: str) -> set[str]:
+    return {field.name for field in dataclasses.fields(method_entry(method).config_type)}
+
+
+def _import_methods() -> None:
+    import learned.context_methods
+    import learned.daml
+    import learned.mil
+    import learned.mlma_daml  # noqa: F401
+
+
+def outer_loss(outputs: dict, place_W: torch.Tensor, cell_index: torch.Tensor, cl_loss: str = "cross_entropy") -> torch.Tensor:
+    """L_FCL + L_CL (the paper's Eq. 8), each term only where the model has that head.
+    cl_loss "mse" is the paper's ||O_CL - m||^2; "cross_entropy" is the default (Ravens'
+    place loss), which trained where the squared error did not (docs/learning_notes.md)."""
+    loss = place_W.new_zeros(())
+    if "position" in outputs:
+        loss = loss + ((outputs["position"] - place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
+    if "grid_logits" in outputs:
+        logits = outputs["grid_logits"].flatten(1)
+        if cl_loss == "cross_entropy":
+            loss = loss + nn.functional.cross_entropy(logits, cell_index)
+        else:
+            target = nn.functional.one_hot(cell_index, logits.shape[1]).to(logits.dtype)
+            loss = loss + (logits - target).pow(2).sum(dim=1).mean()
+    return loss
+
+
+def position_from_features(fcl: nn.Module, features: torch.Tensor) -> torch.Tensor:
+    """The FCL head's output in metres."""
+    offset = torch.tensor(POSITION_OFFSET, dtype=features.dtype, device=features.device)
+    return fcl(features) / POSITION_SCALE + offset
+
+
+def fully_connected(in_features: int, hidden: int, layers: int, out_features: int = 3) -> nn.Sequential:
+    modules, width = [], in_features
+    for _ in range(layers):
+        modules += [nn.Linear(width, hidden), nn.ReLU()]
+        width = hidden
+    return nn.Sequential(*modules, nn.Linear(width, out_features))

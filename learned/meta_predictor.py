@@ -1,0 +1,103 @@
+"""Every meta-trained method as a goal predictor: adapt once to a demonstration (cached), then
+predict the place target on query images with the F (regression) or C (grid) head.
+
+One registry entry per method (`meta-train --list-methods`). mlma-daml++ loads the shipped
+checkpoint when none is named; the others need `checkpoint=RUN_DIR` from `meta-train`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from learned.checkpoint import CheckpointError, load_weights
+from learned.cli_meta_train import load_run
+from learned.goal_predictor import (
+    Demonstration,
+    GoalPrediction,
+    GoalPredictor,
+    GoalQuery,
+    register_goal_predictor,
+)
+from learned.maml import call
+from learned.meta_method import SupportLabels, method_names
+from learned.task_data import to_images
+from learned.train import adapt_to_demo, grid_goal, pick_device
+from perception.calibration import CameraCalibration
+
+SHIPPED_CHECKPOINTS = {"mlma-daml++": Path(__file__).parent / "checkpoints" / "mlma_daml_pp"}
+
+
+class MetaPredictor(GoalPredictor):
+    method = ""
+    needs_demonstration = True
+
+    def __init__(self, checkpoint: str | Path | None = None, head: str | None = None, device: str = "cpu"):
+        if checkpoint is None:
+            if self.method not in SHIPPED_CHECKPOINTS:
+                raise ValueError(f"{self.method} ships no checkpoint: train one with `meta-train --method "
+                                 f"{self.method}` and pass --checkpoint RUN_DIR")
+            checkpoint = SHIPPED_CHECKPOINTS[self.method]
+        model, train_config, _ = load_run(Path(checkpoint))
+        if model.config.method != self.method:
+            raise CheckpointError(f"{checkpoint} holds a '{model.config.method}' model, not '{self.method}'")
+        self.device = pick_device(device)
+        self.model = model.to(self.device)
+        load_weights(Path(checkpoint), self.model)
+        self.model.eval()
+        head = head or ("C" if "C" in model.output_heads else "F")
+        if head not in model.output_heads:
+            raise ValueError(f"{self.method} has heads {list(model.output_heads)}, not '{head}'")
+        self.head, self.inner = head, train_config.inner
+        self._adapted = None
+        self._demo_key = None
+        self._demo = None
+
+    @property
+    def resolution(self) -> int:
+        return self.model.config.resolution
+
+    def adapt(self, demonstration: Demonstration) -> None:
+        resolution = self.resolution
+        if demonstration.frames.shape[1:3] != (resolution, resolution):
+            raise ValueError(f"demonstration frames must be {resolution} x {resolution}, got {demonstration.frames.shape[1:3]}")
+        if self.model.needs_demo_actions and demonstration.place_W is None:
+            raise ValueError(f"{self.method} adapts by cloning a demo's actions; a {demonstration.domain} demo has none")
+        place = demonstration.place_W if demonstration.place_W is not None else np.full(3, np.nan)
+        labels = SupportLabels(torch.tensor(place, dtype=torch.float32, device=self.device),
+                               torch.tensor(-1, device=self.device))
+        self._demo = to_images(demonstration.frames, self.device)
+        with torch.enable_grad():
+            self._adapted = adapt_to_demo(self.model, self._demo, labels, self.inner, training=False)
+        self._demo_key = id(demonstration)
+
+    def predict(self, query: GoalQuery) -> GoalPrediction:
+        if query.demonstration is not None and id(query.demonstration) != self._demo_key:
+            self.adapt(query.demonstration)
+        if self._adapted is None:
+            raise ValueError(f"{self.method} needs a demonstration before it can predict")
+        if query.rgb.shape[:2] != (self.resolution, self.resolution):
+            raise ValueError(f"query image must be {self.resolution} x {self.resolution}, got {query.rgb.shape[:2]}")
+        phi, buffers = self._adapted
+        with torch.no_grad():
+            outputs = call(self.model, phi, buffers, to_images(query.rgb[None], self.device), demo=self._demo)
+        heatmap = None
+        if "grid_logits" in outputs:
+            logits = outputs["grid_logits"][0]
+            heatmap = torch.softmax(logits.flatten(), 0).reshape(logits.shape).cpu().numpy()
+        if self.head == "F":
+            return GoalPrediction(outputs["position"][0].cpu().numpy().astype(float), head="F", heatmap=heatmap)
+        height, width = query.rgb.shape[:2]
+        position = grid_goal(heatmap, CameraCalibration(query.K, query.X_WC, width, height))
+        return GoalPrediction(position, head="C", heatmap=heatmap)
+
+
+def _register_every_method() -> None:
+    for name in method_names():
+        predictor_type = type(f"MetaPredictor[{name}]", (MetaPredictor,), {"method": name})
+        register_goal_predictor(name)(predictor_type)
+
+
+_register_every_method()

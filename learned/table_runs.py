@@ -1,0 +1,145 @@
+"""The runs behind the paper's Tables I-III, trained and evaluated in one resumable command.
+
+    python -m learned.table_runs --runs runs/table --train data64/train.h5 \
+        --val data64/val.h5 --val-robot data64/val3.h5 \
+        --test1 data64/test1.h5 --test2 data64/test2.h5 --test3 data64/test3.h5 --jobs 2
+
+Each row of TABLE_ROWS is trained for seeds 0, 1, 2 with the CPU table config (below) into
+RUNS/<row>/seed<k>; a finished run is skipped, an interrupted one resumed; then each run's
+RUN/best (the best validation checkpoint) is scored on every test split into
+RUNS/<row>/seed<k>/eval_<split>.json. `meta-eval --table RUNS` turns those into the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+SEEDS = (0, 1, 2)
+
+
+@dataclasses.dataclass(frozen=True)
+class TableRow:
+    label: str  # the run directory's name
+    method: str
+    options: tuple[str, ...] = ()
+
+
+TABLE_ROWS = (
+    TableRow("mil", "mil"),
+    TableRow("daml", "daml"),
+    TableRow("tar-mil", "tar-mil"),
+    TableRow("tecnets", "tecnets"),
+    TableRow("contextual", "contextual"),
+    TableRow("mlma-daml_n3_d0.5", "mlma-daml", ("--n", "3", "--d", "0.5")),
+    TableRow("mlma-daml_n5_d0.5", "mlma-daml", ("--n", "5", "--d", "0.5")),
+    TableRow("mlma-daml_n3_d0.1", "mlma-daml", ("--n", "3", "--d", "0.1")),
+    TableRow("mlma-daml_n3_d10", "mlma-daml", ("--n", "3", "--d", "10")),
+    TableRow("mlma-daml-dagger_n3_d0.5", "mlma-daml-dagger", ("--n", "3", "--d", "0.5")),
+    TableRow("mlma-daml++_n3_d0.5", "mlma-daml++", ("--n", "3", "--d", "0.5")),
+    TableRow("mlma-daml++_n5_d0.5", "mlma-daml++", ("--n", "5", "--d", "0.5")),
+    TableRow("mlma-daml++c_n3_d0.5", "mlma-daml++c", ("--n", "3", "--d", "0.5")),
+    TableRow("daml-dagger", "daml-dagger"),
+    TableRow("daml-star", "daml-star"),
+)
+
+# The CPU table config: 64 px, 32 channels, batch 8, a few minutes a run on one core, so that
+# two runs share the 2 cores and the tables' runs fit in hours, not days.
+CPU_TABLE_CONFIG = ("--iterations", "300", "--batch", "8", "--save-every", "100", "--channels", "32")
+
+
+def run_directory(runs: Path, row: TableRow, seed: int) -> Path:
+    return runs / row.label / f"seed{seed}"
+
+
+def finished(directory: Path) -> bool:
+    state = directory / "training_state.json"
+    config = directory / "config.json"
+    if not (state.is_file() and config.is_file()):
+        return False
+    return json.loads(state.read_text())["step"] >= json.loads(config.read_text())["train"]["iterations"]
+
+
+def train_command(row: TableRow, seed: int, args) -> list[str]:
+    directory = run_directory(args.runs, row, seed)
+    if (directory / "config.json").is_file():
+        return [sys.executable, "-m", "learned.cli_meta_train", "--out", str(directory), "--resume"]
+    val = args.val_robot if row.method == "mil" else args.val
+    command = [sys.executable, "-m", "learned.cli_meta_train", "--method", row.method, "--data", *map(str, args.train),
+               "--out", str(directory), "--seed", str(seed), *CPU_TABLE_CONFIG, *args.config, *row.options]
+    return command + (["--val", str(val)] if val else [])
+
+
+def eval_commands(row: TableRow, seed: int, args) -> list[list[str]]:
+    directory = run_directory(args.runs, row, seed)
+    checkpoint = directory / "best" if (directory / "best").is_dir() else directory
+    commands = []
+    for split in ("test1", "test2", "test3"):
+        data = getattr(args, split)
+        out = directory / f"eval_{split}.json"
+        if data is None or out.is_file() or (row.method == "mil" and split != "test3"):
+            continue  # MIL's inner loss needs a demo's actions: only test3's robot demos have them
+        commands.append([sys.executable, "-m", "learned.cli_meta_eval", "--checkpoint", str(checkpoint),
+                         "--data", str(data), "--json", str(out)])
+    return commands
+
+
+def _run(commands: list[list[str]], log: Path) -> int:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("a") as stream:
+        for command in commands:
+            stream.write("$ " + " ".join(command) + "\n")
+            stream.flush()
+            code = subprocess.run(command, check=False, stdout=stream, stderr=subprocess.STDOUT, env=env).returncode
+            if code:
+                return code
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m learned.table_runs", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=Path, required=True)
+    parser.add_argument("--train", type=Path, nargs="+", required=True)
+    parser.add_argument("--val", type=Path, help="validation split of human demos (e.g. test1 generated with --seed 1)")
+    parser.add_argument("--val-robot", type=Path, help="validation split of robot demos, for MIL (test3, --seed 1)")
+    parser.add_argument("--test1", type=Path)
+    parser.add_argument("--test2", type=Path)
+    parser.add_argument("--test3", type=Path)
+    parser.add_argument("--rows", nargs="*", help="labels of TABLE_ROWS to run (default: all)")
+    parser.add_argument("--seeds", type=int, nargs="*", default=list(SEEDS))
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--config", nargs=argparse.REMAINDER, default=[],
+                        help="meta-train options replacing the CPU table config's (e.g. --iterations 30000 ...)")
+    args = parser.parse_args(argv)
+    rows = [r for r in TABLE_ROWS if not args.rows or r.label in args.rows]
+    unknown = set(args.rows or ()) - {r.label for r in TABLE_ROWS}
+    if unknown:
+        print(f"table_runs: error: unknown rows {sorted(unknown)}; known: {[r.label for r in TABLE_ROWS]}", file=sys.stderr)
+        return 2
+
+    def work(item):
+        row, seed = item
+        directory = run_directory(args.runs, row, seed)
+        commands = [] if finished(directory) else [train_command(row, seed, args)]
+        code = _run(commands, directory.parent / f"seed{seed}.log")
+        if code == 0:
+            code = _run(eval_commands(row, seed, args), directory.parent / f"seed{seed}.log")
+        print(f"{row.label} seed {seed}: {'done' if code == 0 else f'failed ({code}), see the log'}", flush=True)
+        return code
+
+    # Seed-major order: every row gets seed 0 before any gets seed 1.
+    items = [(row, seed) for seed in args.seeds for row in rows]
+    with ThreadPoolExecutor(args.jobs) as pool:
+        codes = list(pool.map(work, items))
+    return 0 if not any(codes) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""Every registered method trains through the one MAML core, serves as a goal predictor, and
+keeps its paper's defining parts (learned loss, bias transformation, hinge loss, ...)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from learned.cli_meta_eval import main as eval_main
+from learned.cli_meta_train import load_run, train_main
+from learned.goal_predictor import available_goal_predictors, make_goal_predictor
+from learned.maml import InnerLoopConfig
+from learned.meta_method import SupportLabels, build_model, method_names
+from learned.task_data import MetaBatch
+from learned.train import meta_loss
+from stack.cli_make_demos import main as make_demos
+
+R = 32
+
+
+def _batch(tasks=3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return MetaBatch(
+        support=torch.rand(tasks, 3, 3, R, R, generator=g),
+        query=torch.rand(tasks, 3, R, R, generator=g),
+        place_W=torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
+        cell_index=torch.randint(0, 64, (tasks,), generator=g),
+        support_labels=SupportLabels(torch.rand(tasks, 3, generator=g) * 0.3 + 0.3, torch.randint(0, 64, (tasks,), generator=g)),
+        query_demo=torch.rand(tasks, 3, 3, R, R, generator=g),
+    )
+
+
+def _inner(method):
+    return InnerLoopConfig(step_size=10.0 if method.startswith("mlma") else 0.005)
+
+
+def test_the_papers_methods_and_baselines_are_registered():
+    expected = {"mil", "daml", "daml-linear", "daml-dagger", "daml-star", "tar-mil", "mlma-daml", "mlma-daml-dagger",
+                "mlma-daml++", "mlma-daml++c", "tecnets", "contextual"}
+    assert set(method_names()) == expected
+    assert expected <= set(available_goal_predictors())
+
+
+@pytest.mark.parametrize("method", method_names())
+def test_meta_loss_is_finite_and_reaches_every_trained_parameter(method):
+    torch.manual_seed(0)
+    model = build_model(method, resolution=R, channels=8)
+    loss = meta_loss(model, _batch(), _inner(method))
+    loss.backward()
+    assert torch.isfinite(loss)
+    untouched = [n for n, p in model.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    # A few parameters get no gradient by design: MLMA-DAML's FCL-free ++C has no FCL, and the
+    # learned attention of the unused colour prior may be saturated; everything else must train.
+    assert len(untouched) <= 2, untouched
+
+
+def test_daml_meta_learns_its_adaptation_loss_only_through_the_second_order_term():
+    def loss_gradient(first_order):
+        torch.manual_seed(0)
+        model = build_model("daml", resolution=R, channels=8)
+        meta_loss(model, _batch(), InnerLoopConfig(step_size=0.005, first_order=first_order)).backward()
+        return model.loss_keypoints.output.weight.grad
+
+    second, first = loss_gradient(False), loss_gradient(True)
+    assert second is not None and second.abs().sum() > 0
+    assert first is None or first.abs().sum() == 0
+
+
+def test_mil_clones_a_robot_demos_actions_and_refuses_a_human_video():
+    model = build_model("mil", resolution=R, channels=8)
+    batch = _batch()
+    assert "bias_transformation" in model.adapted_parameter_names()
+    assert not any(n.startswith("post_update_head") for n in model.adapted_parameter_names())
+    no_actions = SupportLabels(torch.full((3,), float("nan")), torch.tensor(-1))
+    with pytest.raises(ValueError, match="actions"):
+        model.inner_loss(batch.support[0], no_actions)
+    assert torch.isfinite(model.inner_loss(batch.support[0], batch.support_labels.task(0)))
+
+
+def test_tar_mil_recognition_is_supervised_only_where_the_target_is_known():
+    model = build_model("tar-mil", resolution=R, channels=8)
+    demo = torch.rand(3, 3, R, R)
+    assert model.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(5))) > 0
+    assert model.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(-1))) == 0
+
+
+def test_tecnets_hinge_loss_vanishes_when_same_task_embeddings_match():
+    model = build_model("tecnets", resolution=R, channels=8)
+    batch = _batch(4)
+    assert model.batch_loss(batch.support, batch.query_demo) > 0
+    # q_i = s_i and unit vectors: s_i . q_i = 1, others below 1 - margin unless two embeddings coincide.
+    with torch.no_grad():
+        embeddings = model.embed(batch.support)
+        similarity = embeddings @ embeddings.T
+    expected = torch.relu(model.config.margin - 1 + similarity)[~torch.eye(4, dtype=torch.bool)].mean()
+    torch.testing.assert_close(model.batch_loss(batch.support, batch.support), expected * model.config.hinge_weight)
+
+
+@pytest.fixture(scope="module")
+def tiny_split(tmp_path_factory):
+    out = tmp_path_factory.mktemp("methods") / "train.h5"
+    assert make_demos(["--split", "train", "--tasks", "3", "--scenes-per-task", "2", "--resolution", str(R),
+                       "--out", str(out), "--workers", "1"]) == 0
+    return out
+
+
+@pytest.mark.parametrize("method", ["daml", "mil", "tar-mil", "tecnets", "contextual", "mlma-daml"])
+def test_each_method_trains_evaluates_and_predicts_from_its_checkpoint(method, tiny_split, tmp_path):
+    out = tmp_path / method
+    assert train_main(["--method", method, "--data", str(tiny_split), "--out", str(out), "--iterations", "2",
+                       "--batch", "2", "--channels", "8", "--save-every", "2"]) == 0
+    model, _, config = load_run(out)
+    assert config["method"] == method and config["heads"] == list(model.output_heads)
+    from learned.dataset import open_dataset
+    from learned.evaluation import evaluate_offline
+
+    domain = model.training_domain  # MIL adapts from robot demos' actions
+    with open_dataset(tiny_split) as dataset:
+        predictor = make_goal_predictor(method, checkpoint=out)
+        results = evaluate_offline(predictor, dataset, domain=domain)
+    assert len(results) == 6 and all(np.isfinite(r.error_m) for r in results)
+    assert eval_main(["--checkpoint", str(out), "--data", str(tiny_split), "--domain", domain,
+                      "--json", str(tmp_path / "e.json")]) == 0
+    assert set(json.loads((tmp_path / "e.json").read_text())["success"]) == set(model.output_heads)
+
+
+def test_method_options_that_do_not_apply_are_refused(tiny_split, tmp_path, capsys):
+    assert train_main(["--method", "daml", "--n", "5", "--data", str(tiny_split), "--out", str(tmp_path / "x")]) == 2
+    assert "--n applies to the MLMA methods" in capsys.readouterr().err
+
+
+def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split, tmp_path):
+    from learned.cli_meta_eval import TABLE_BEGIN, main as meta_eval
+    from learned.table_runs import main as table_runs
+
+    runs = tmp_path / "runs"
+    argv = ["--runs", str(runs), "--train", str(tiny_split), "--val", str(tiny_split), "--test1", str(tiny_split),
+            "--rows", "daml", "mlma-daml++_n3_d0.5", "--seeds", "0", "1", "--jobs", "2",
+            "--config", "--iterations", "2", "--batch", "2", "--channels", "8", "--save-every", "1"]
+    assert table_runs(argv) == 0
+    assert json.loads((runs / "daml/seed1/eval_test1.json").read_text())["success"].keys() == {"F"}
+    results = tmp_path / "results.md"
+    results.write_text("# Results\n\nkept text\n")
+    assert meta_eval(["--table", str(runs), "--markdown", str(results), "--png", str(tmp_path / "t.png")]) == 0
+    text = results.read_text()
+    assert "kept text" in text and TABLE_BEGIN in text and (tmp_path / "t.png").stat().st_size > 0
+    assert "| mlma-daml++ | 3 | 0.5 | C |" in text and "(n=2)" in text
+    # Rerunning skips finished runs and evaluations and rewrites the block in place.
+    assert table_runs(argv) == 0
+    assert meta_eval(["--table", str(runs), "--markdown", str(results), "--png", str(tmp_path / "t.png")]) == 0
+    assert results.read_text().count(TABLE_BEGIN) == 1
