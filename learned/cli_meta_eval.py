@@ -30,7 +30,7 @@ TABLES = (("test1", "Table I: test1 (human demos)"), ("test2", "Table II: test2 
           ("test3", "Table III: test3 (robot demos)"))
 
 
-def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=None, device="auto") -> dict:
+def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=None, device="auto", stride=1) -> dict:
     model, train_config, _ = load_run(checkpoint)
     device = pick_device(device)
     model = model.to(device)
@@ -38,11 +38,11 @@ def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=No
     data = TaskData.load(data_path)
     if data.resolution != model.config.resolution:
         raise ValueError(f"{data_path} is {data.resolution} px; the checkpoint expects {model.config.resolution}")
-    pairs = data.pairs[:limit]
+    pairs = data.pairs[::stride][:limit]
     domain = domain or SUPPORT_DOMAIN[data.split]
     rates = evaluate_pairs(model, data, pairs, domain, train_config.inner, device)
     return {"checkpoint": str(checkpoint), "data": str(data_path), "split": data.split, "method": model.config.method,
-            "domain": domain, "pairs": len(pairs), "success": rates}
+            "domain": domain, "pairs": len(pairs), "stride": stride, "success": rates}
 
 
 def gather(runs: Path) -> dict[str, dict]:
@@ -91,11 +91,13 @@ def table_markdown(rows: dict[str, dict], runs: Path) -> str:
     return "\n".join(lines)
 
 
-def write_between_markers(path: Path, block: str) -> None:
+def write_between_markers(path: Path, block: str, begin: str = TABLE_BEGIN, end: str = TABLE_END) -> None:
+    """Replaces the text from `begin` to `end` in `path` with `block` (which holds both
+    markers), or appends the block; the rest of the file is kept."""
     text = path.read_text() if path.is_file() else ""
-    if TABLE_BEGIN in text and TABLE_END in text:
-        head, _, rest = text.partition(TABLE_BEGIN)
-        _, _, tail = rest.partition(TABLE_END)
+    if begin in text and end in text:
+        head, _, rest = text.partition(begin)
+        _, _, tail = rest.partition(end)
         text = head + block + tail
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
@@ -133,7 +135,8 @@ def main(argv=None) -> int:
     parser.add_argument("--checkpoint", type=Path)
     parser.add_argument("--data", type=Path)
     parser.add_argument("--json", type=Path)
-    parser.add_argument("--limit", type=int)
+    parser.add_argument("--limit", type=int, help="score only the first N pairs")
+    parser.add_argument("--stride", type=int, default=1, help="score every k-th pair (test2: all tasks, fewer copies)")
     parser.add_argument("--domain", choices=("human", "robot"), help="support demos (default: the split's)")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--table", type=Path, metavar="RUNS", help="gather the runs under RUNS into Tables I-III")
@@ -151,7 +154,7 @@ def main(argv=None) -> int:
             return 0
         if args.checkpoint is None or args.data is None:
             raise ValueError("give --checkpoint and --data (or --table RUNS)")
-        summary = evaluate_checkpoint(args.checkpoint, args.data, args.limit, args.domain, args.device)
+        summary = evaluate_checkpoint(args.checkpoint, args.data, args.limit, args.domain, args.device, args.stride)
     except (DatasetError, CheckpointError, ValueError) as error:
         print(f"meta-eval: error: {error}", file=sys.stderr)
         return 2

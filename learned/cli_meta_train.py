@@ -30,6 +30,7 @@ from learned.meta_method import (
     MetaModel,
     build_model,
     config_fields_of,
+    method_entry,
     method_names,
 )
 from learned.task_data import TaskData, sample_meta_batch
@@ -47,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n", type=int, help="attention heads (MLMA methods; default 3)")
     parser.add_argument("--d", type=float, help="decay factor of Eq. 5 (MLMA methods; default 0.5)")
     parser.add_argument("--channels", type=int, default=32)
+    parser.add_argument("--model-option", action="append", default=[], metavar="FIELD=VALUE",
+                        help="set any field of the method's config (e.g. hue_channels=false); repeatable")
     parser.add_argument("--data", type=Path, nargs="+", help="train split file(s) of one resolution")
     parser.add_argument("--val", type=Path, help="a split to report validation success on")
     parser.add_argument("--out", type=Path, required=True)
@@ -57,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--inner-steps", type=int, default=1)
     parser.add_argument("--inner-lr", type=float, help="inner step size (default: 10 for MLMA, 0.005 otherwise)")
     parser.add_argument("--first-order", action="store_true")
-    parser.add_argument("--save-every", type=int, default=250)
+    parser.add_argument("--save-every", type=int, default=250, help="checkpoint and validate every N iterations")
+    parser.add_argument("--validation-pairs", type=int, default=64, help="pairs of --val scored at each validation")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out")
     return parser
@@ -71,16 +75,36 @@ def configs_from_args(args, data: TaskData) -> tuple[dict, TrainConfig]:
             if field not in config_fields_of(args.method):
                 raise ValueError(f"--{flag} applies to the MLMA methods, not '{args.method}'")
             fields[field] = value
+    fields.update(model_options(args.method, args.model_option))
     model = build_model(args.method, **fields)
     inner_lr = args.inner_lr
     if inner_lr is None:
         inner_lr = DEFAULT_INNER_LR["mlma" if args.method.startswith("mlma") else "other"]
     train_config = TrainConfig(
         iterations=args.iterations, batch=args.batch, outer_lr=args.lr, seed=args.seed,
-        support_domain=model.training_domain, save_every=args.save_every, validate_every=args.save_every,
+        support_domain=model.training_domain, save_every=args.save_every,
+        validation_pairs=args.validation_pairs,
         inner=InnerLoopConfig(steps=args.inner_steps, step_size=inner_lr, first_order=args.first_order),
     )
     return fields, train_config
+
+
+def model_options(method: str, options: list[str]) -> dict:
+    """FIELD=VALUE strings -> config fields, each converted to its field's type."""
+    types = {f.name: f.type for f in dataclasses.fields(method_entry(method).config_type)}
+    parsed = {}
+    for option in options:
+        name, separator, text = option.partition("=")
+        if not separator or name not in types or name == "method":
+            raise ValueError(f"--model-option {option!r}: expected FIELD=VALUE with FIELD one of {sorted(set(types) - {'method'})}")
+        kind = types[name] if isinstance(types[name], str) else types[name].__name__
+        if kind == "bool":
+            if text.lower() not in ("true", "false"):
+                raise ValueError(f"--model-option {option!r}: {name} is true or false")
+            parsed[name] = text.lower() == "true"
+        else:
+            parsed[name] = {"int": int, "float": float}.get(kind, str)(text)
+    return parsed
 
 
 def load_run(directory: Path) -> tuple[MetaModel, TrainConfig, dict]:

@@ -34,6 +34,7 @@ from learned.layers import (
     TemporalAdaptation,
     add_coordinates,
     colour_appeared,
+    hue_saturation_value,
     spatial_soft_argmax,
 )
 from learned.maml import attention_factors
@@ -57,6 +58,9 @@ class MlmaConfig(MethodConfig):
     temporal_filters: int = 32
     # The robot knows the object it moves: a yellow block (hue 0.14 of the colour circle).
     object_hue: float = 0.14
+    # Append the hue as (s cos 2 pi h, s sin 2 pi h) to every F_k besides RGB: a colour code
+    # that changes less than RGB between the human and the robot camera's lighting.
+    hue_channels: bool = True
 
     @property
     def fixed_kernel(self) -> bool:
@@ -91,11 +95,11 @@ class MlmaDaml(MetaModel):
         self.trunk = nn.Sequential(ConvNormRelu(3 + 2, c, 3, 2), ConvNormRelu(c, c, 3, 2))
         kernels = [3 if config.fixed_kernel else 2 * k + 1 for k in range(1, config.num_heads + 1)]
         self.heads = nn.ModuleList(ConvNormRelu(c, c, kernel) for kernel in kernels)
-        self.change_attention = nn.ModuleList(nn.Conv2d(c + 3, 1, 1) for _ in kernels)
+        # Each F_k also carries the image's colour at its resolution (RGB, and hue when
+        # configured), so that a pooled descriptor holds the bin's colour from the first step.
+        width = c + 3 + (2 if config.hue_channels else 0)
+        self.change_attention = nn.ModuleList(nn.Conv2d(width, 1, 1) for _ in kernels)
         self.change_prior = nn.Parameter(torch.tensor(10.0))
-        # Each F_k also carries the image's colour at its resolution (3 channels), so that
-        # a pooled descriptor holds the bin's colour from the first step of training.
-        width = c + 3
         self.gains = nn.ParameterList(nn.Parameter(torch.ones(width)) for _ in kernels)
         self.adaptation = nn.ModuleList(
             TemporalAdaptation(2 * width + width, config.frames, config.temporal_filters) for _ in kernels
@@ -112,8 +116,15 @@ class MlmaDaml(MetaModel):
     def head_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4."""
         shallow = self.trunk(add_coordinates(images))
-        colour = nn.functional.avg_pool2d(images, 4)
+        colour = nn.functional.avg_pool2d(self.colour_channels(images), 4)
         return [torch.cat([head(shallow), colour], dim=1) for head in self.heads]
+
+    def colour_channels(self, images: torch.Tensor) -> torch.Tensor:
+        if not self.config.hue_channels:
+            return images
+        hue, saturation, _ = hue_saturation_value(images)
+        angle = 2 * torch.pi * hue
+        return torch.cat([images, torch.stack([saturation * angle.cos(), saturation * angle.sin()], dim=-3)], dim=-3)
 
     def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""

@@ -31,27 +31,36 @@ class TableRow:
     options: tuple[str, ...] = ()
 
 
-TABLE_ROWS = (
-    TableRow("mil", "mil"),
+# The paper's compared methods and our baselines, then the ablations and the n / d sweep.
+MAIN_ROWS = (
     TableRow("daml", "daml"),
     TableRow("tar-mil", "tar-mil"),
+    TableRow("mlma-daml_n3_d0.5", "mlma-daml", ("--n", "3", "--d", "0.5")),
+    TableRow("mlma-daml++_n3_d0.5", "mlma-daml++", ("--n", "3", "--d", "0.5")),
+    TableRow("mlma-daml++c_n3_d0.5", "mlma-daml++c", ("--n", "3", "--d", "0.5")),
     TableRow("tecnets", "tecnets"),
     TableRow("contextual", "contextual"),
-    TableRow("mlma-daml_n3_d0.5", "mlma-daml", ("--n", "3", "--d", "0.5")),
+    TableRow("mil", "mil"),
+)
+ABLATION_ROWS = (
     TableRow("mlma-daml_n5_d0.5", "mlma-daml", ("--n", "5", "--d", "0.5")),
     TableRow("mlma-daml_n3_d0.1", "mlma-daml", ("--n", "3", "--d", "0.1")),
     TableRow("mlma-daml_n3_d10", "mlma-daml", ("--n", "3", "--d", "10")),
     TableRow("mlma-daml-dagger_n3_d0.5", "mlma-daml-dagger", ("--n", "3", "--d", "0.5")),
-    TableRow("mlma-daml++_n3_d0.5", "mlma-daml++", ("--n", "3", "--d", "0.5")),
     TableRow("mlma-daml++_n5_d0.5", "mlma-daml++", ("--n", "5", "--d", "0.5")),
-    TableRow("mlma-daml++c_n3_d0.5", "mlma-daml++c", ("--n", "3", "--d", "0.5")),
     TableRow("daml-dagger", "daml-dagger"),
     TableRow("daml-star", "daml-star"),
 )
+TABLE_ROWS = MAIN_ROWS + ABLATION_ROWS
 
 # The CPU table config: 64 px, 32 channels, batch 8, a few minutes a run on one core, so that
 # two runs share the 2 cores and the tables' runs fit in hours, not days.
 CPU_TABLE_CONFIG = ("--iterations", "300", "--batch", "8", "--save-every", "100", "--channels", "32")
+
+
+# test2 holds 20 corrupted copies of each of test1's 160 demos; every 4th pair keeps all tasks
+# and all corruption kinds while scoring 800 pairs, not 3200, per run.
+TEST2_STRIDE = 4
 
 
 def run_directory(runs: Path, row: TableRow, seed: int) -> Path:
@@ -85,8 +94,9 @@ def eval_commands(row: TableRow, seed: int, args) -> list[list[str]]:
         out = directory / f"eval_{split}.json"
         if data is None or out.is_file() or (row.method == "mil" and split != "test3"):
             continue  # MIL's inner loss needs a demo's actions: only test3's robot demos have them
+        stride = ["--stride", str(TEST2_STRIDE)] if split == "test2" else []
         commands.append([sys.executable, "-m", "learned.cli_meta_eval", "--checkpoint", str(checkpoint),
-                         "--data", str(data), "--json", str(out)])
+                         "--data", str(data), "--json", str(out), *stride])
     return commands
 
 

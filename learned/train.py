@@ -26,7 +26,6 @@ class TrainConfig:
     seed: int = 0
     support_domain: str = "human"  # MIL trains on robot demos
     save_every: int = 250
-    validate_every: int = 250
     validation_pairs: int = 64
     inner: InnerLoopConfig = dataclasses.field(
         default_factory=lambda: InnerLoopConfig(steps=1, step_size=1.0, grad_clip=30.0)

@@ -15,7 +15,7 @@ from learned.goal_predictor import GoalPredictor, available_goal_predictors, mak
 from perception.augment import AUGMENTATIONS
 from stack.demo_source import demonstration_for
 from stack.episode import EpisodeResult, run_episode
-from stack.scenario import ScenarioError, load_scenario
+from stack.scenario import CameraSpec, Scenario, ScenarioError, load_scenario
 from stack.scenario_sampler import SamplingError, sample_scenario
 from stack.station import DEFAULT_TIME_STEP
 
@@ -63,10 +63,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         prog="pick-to-bin",
         description="A UR5 picks an object and puts it in the bin a goal predictor chooses.",
     )
-    parser.add_argument("--predictor", default="oracle", help="registry name or module:Class")
+    parser.add_argument("--predictor", default="mlma-daml++",
+                        help="registry name or module:Class (default: MLMA-DAML++ from the shipped checkpoint)")
     parser.add_argument("--episodes", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0, help="scene seed of the first episode")
     parser.add_argument("--scenario", type=Path, help="a scenario YAML instead of sampled scenes")
+    parser.add_argument("--appearances", choices=("held-out", "training"), default="held-out",
+                        help="target bins of sampled scenes: the test splits' held-out hues (default) or training ones")
     parser.add_argument("--json", type=Path, help="write per-episode results and a summary here")
     parser.add_argument("--html", type=Path, help="save Meshcat's recording as one HTML file")
     parser.add_argument("--no-meshcat", action="store_true", help="no live Meshcat (batch runs)")
@@ -79,6 +82,20 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--head", choices=("F", "C"), help="which head of an MLMA model predicts")
     parser.add_argument("--list-predictors", action="store_true")
     return parser.parse_args(argv)
+
+
+def camera_for(predictor: GoalPredictor, camera: CameraSpec) -> CameraSpec:
+    """The robot camera, rendering at the learned predictor's input size when it has one."""
+    resolution = getattr(predictor, "resolution", None)
+    if resolution is None:
+        return camera
+    return dataclasses.replace(camera, width=resolution, height=resolution)
+
+
+def scenario_for(args, predictor: GoalPredictor, fixed: Scenario | None, seed: int) -> Scenario:
+    if fixed is not None:
+        return dataclasses.replace(fixed, camera=camera_for(predictor, fixed.camera))
+    return sample_scenario(seed, camera=camera_for(predictor, CameraSpec()), held_out=args.appearances == "held-out")
 
 
 def html_path_for(base: Path, seed: int, episodes: int) -> Path:
@@ -108,7 +125,7 @@ def main(argv=None) -> int:
         results = []
         for index in range(args.episodes):
             seed = args.seed + index
-            scenario = fixed_scenario or sample_scenario(seed)
+            scenario = scenario_for(args, predictor, fixed_scenario, seed)
             if meshcat is not None:
                 meshcat.Delete()
             demonstration = (
@@ -134,6 +151,15 @@ def main(argv=None) -> int:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             payload = {
                 "predictor": args.predictor,
+                "command": "pick-to-bin " + " ".join(sys.argv[1:] if argv is None else argv),
+                "settings": {
+                    "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+                    "head": getattr(predictor, "head", None),
+                    "demo_domain": args.demo_domain if predictor.needs_demonstration else None,
+                    "noise": args.noise,
+                    "appearances": None if args.scenario else args.appearances,
+                    "first_seed": args.seed,
+                },
                 "summary": summary,
                 "episodes": [dataclasses.asdict(r) for r in results],
             }

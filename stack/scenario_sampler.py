@@ -55,9 +55,11 @@ def sample_scenario(
     task: Appearance | None = None,
     camera: CameraSpec | None = None,
     extra_cameras: tuple[CameraSpec, ...] = (),
+    held_out: bool = False,
 ) -> Scenario:
-    """A scene for `task` (a training-distribution task drawn from the seed if None), with
-    every bin in view of `camera` (the default robot camera if None) and `extra_cameras`."""
+    """A scene for `task` (drawn from the seed if None: from the held-out hue bands of the
+    test splits if `held_out`, else from the training distribution), with every bin in view
+    of `camera` (the default robot camera if None) and `extra_cameras`."""
     rng = np.random.default_rng(seed)
     num_bins = int(rng.integers(3, 6)) if num_bins is None else num_bins
     num_distractors = int(rng.integers(6, 11)) if num_distractors is None else num_distractors
@@ -65,18 +67,18 @@ def sample_scenario(
     for _ in range(_MAX_LAYOUTS):
         try:
             return _sample_layout(
-                rng, seed, num_bins, num_distractors, task, camera or CameraSpec(), extra_cameras
+                rng, seed, num_bins, num_distractors, task, camera or CameraSpec(), extra_cameras, held_out
             )
         except SamplingError:
             continue
     raise SamplingError(f"seed {seed}: found no layout for {num_bins} bins and {num_distractors} distractors")
 
 
-def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cameras) -> Scenario:
+def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cameras, held_out) -> Scenario:
     num_loose = max(num_distractors - (num_bins - 1), 0)
     scenario = Scenario(seed=seed, camera=camera)
     views = [(camera_intrinsics(c), camera_pose(c)) for c in (camera, *extra_cameras)]
-    task = task or sample_task(rng, held_out=False)
+    task = task or sample_task(rng, held_out=held_out)
     appearances, scenario.target_bin = scene_bin_appearances(rng, task, num_bins)
     footprints: list[np.ndarray] = []
     for index, appearance in enumerate(appearances):

@@ -79,6 +79,14 @@ def test_cli_writes_json_and_a_summary(tmp_path, capsys):
         assert key in episode
     assert episode["success"] is True and payload["summary"]["successes"] == 1
     assert html.read_text().lower().startswith("<!doctype html") or "<html" in html.read_text()[:500].lower()
+    assert payload["command"].startswith("pick-to-bin --predictor oracle") and payload["settings"]["appearances"] == "held-out"
+
+    from stack.closed_loop_table import BEGIN, main as closed_loop_table
+
+    results = tmp_path / "results.md"
+    assert closed_loop_table([str(out), "--markdown", str(results), "--png", str(tmp_path / "c.png")]) == 0
+    text = results.read_text()
+    assert BEGIN in text and "| oracle | - | - | - | 1/1 (100%" in text and payload["command"] in text
 
 
 def test_cli_errors_are_one_clear_line(tmp_path, capsys):
@@ -87,10 +95,10 @@ def test_cli_errors_are_one_clear_line(tmp_path, capsys):
     assert "unknown goal predictor 'no-such'" in error and "oracle" in error and "random" in error
     broken = tmp_path / "broken.yaml"
     broken.write_text("bins: [{x: oops}]\n")
-    assert main(["--scenario", str(broken), "--no-meshcat"]) == 2
+    assert main(["--predictor", "oracle", "--scenario", str(broken), "--no-meshcat"]) == 2
     error = capsys.readouterr().err
     assert "bins[0].x" in error and "Traceback" not in error
-    assert main(["--scenario", str(tmp_path / "missing.yaml"), "--no-meshcat"]) == 2
+    assert main(["--predictor", "oracle", "--scenario", str(tmp_path / "missing.yaml"), "--no-meshcat"]) == 2
 
 
 def test_cli_runs_a_scenario_file(tmp_path, scenario_seed0, capsys):
@@ -149,7 +157,7 @@ def test_goal_port_carries_what_the_predictor_returned(scenario_seed0):
 
 def test_cli_plots_joint_trajectories_with_limits(tmp_path):
     plot = tmp_path / "joints.png"
-    assert main(["--episodes", "1", "--seed", "1", "--no-meshcat", "--plot", str(plot)]) == 0
+    assert main(["--predictor", "oracle", "--episodes", "1", "--seed", "1", "--no-meshcat", "--plot", str(plot)]) == 0
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 20_000
 
 

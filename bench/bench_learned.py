@@ -1,0 +1,120 @@
+"""Benchmark of the learned methods: meta-training throughput (tasks per second, second-order
+MAML, batch of tasks) and adapt + predict latency for one demonstration and one query, the
+goal system's per-episode cost. Prints JSON.
+
+    .venv/bin/python bench/bench_learned.py --resolution 64 --batch 8 --threads 2
+    .venv/bin/python bench/bench_learned.py --checkpoint learned/checkpoints/mlma_daml_pp
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor  # noqa: E402
+from learned.maml import InnerLoopConfig  # noqa: E402
+from learned.meta_method import SupportLabels, build_model, method_names  # noqa: E402
+from learned.task_data import MetaBatch  # noqa: E402
+from learned.train import meta_loss  # noqa: E402
+
+
+def random_batch(batch: int, resolution: int, generator: torch.Generator) -> MetaBatch:
+    return MetaBatch(
+        support=torch.rand(batch, 3, 3, resolution, resolution, generator=generator),
+        query=torch.rand(batch, 3, resolution, resolution, generator=generator),
+        place_W=torch.rand(batch, 3, generator=generator) * 0.3 + 0.3,
+        cell_index=torch.randint(0, 64, (batch,), generator=generator),
+        support_labels=SupportLabels(torch.rand(batch, 3, generator=generator) * 0.3 + 0.3,
+                                     torch.randint(0, 64, (batch,), generator=generator)),
+        query_demo=torch.rand(batch, 3, 3, resolution, resolution, generator=generator),
+    )
+
+
+def training_throughput(method: str, resolution: int, batch: int, iterations: int) -> dict:
+    torch.manual_seed(0)
+    model = build_model(method, resolution=resolution)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    inner = InnerLoopConfig(step_size=10.0 if method.startswith("mlma") else 0.005)
+    generator = torch.Generator().manual_seed(0)
+    times = []
+    for step in range(iterations + 1):
+        data = random_batch(batch, resolution, generator)
+        start = time.perf_counter()
+        loss = meta_loss(model, data, inner)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if step:  # the first iteration warms up
+            times.append(time.perf_counter() - start)
+    seconds = statistics.median(times)
+    return {"seconds_per_iteration": seconds, "tasks_per_second": batch / seconds}
+
+
+def adapt_predict_latency(predictor, resolution: int, repeats: int) -> dict:
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (resolution, resolution, 3), dtype=np.uint8)
+    K = np.array([[resolution, 0, resolution / 2], [0, resolution, resolution / 2], [0, 0, 1.0]])
+    X_WC = np.eye(4)
+    X_WC[2, 3] = 1.0
+    X_WC[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    times = []
+    for _ in range(repeats + 1):
+        demo = Demonstration(rng.integers(0, 255, (3, resolution, resolution, 3), dtype=np.uint8), "robot",
+                             place_W=np.array([0.4, 0.0, 0.14]))
+        query = GoalQuery(rgb, np.zeros((resolution, resolution), np.float32), K, X_WC, demonstration=demo)
+        start = time.perf_counter()
+        predictor.predict(query)  # adapts to the new demonstration, then predicts
+        times.append(time.perf_counter() - start)
+    times = times[1:]
+    return {"median_ms": 1000 * statistics.median(times), "max_ms": 1000 * max(times)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--methods", nargs="*", default=None)
+    parser.add_argument("--resolution", type=int, default=64)
+    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--iterations", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--checkpoint", type=Path, help="also time the adapt + predict of this MLMA-DAML++ run")
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    report = {
+        "benchmark": "learned",
+        "resolution": args.resolution,
+        "batch": args.batch,
+        "threads": args.threads,
+        "device": "cpu",
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__},
+        "training": {},
+    }
+    for method in args.methods or method_names():
+        report["training"][method] = training_throughput(method, args.resolution, args.batch, args.iterations)
+        print(method, report["training"][method], file=sys.stderr)
+    if args.checkpoint:
+        predictor = make_goal_predictor("mlma-daml++", checkpoint=args.checkpoint)
+        resolution = predictor.model.config.resolution
+        report["adapt_and_predict"] = {"checkpoint": str(args.checkpoint), "resolution": resolution,
+                                       **adapt_predict_latency(predictor, resolution, args.repeats)}
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+
+
+if __name__ == "__main__":
+    main()

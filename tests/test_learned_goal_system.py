@@ -1,0 +1,65 @@
+"""A trained model in the Drake diagram: pick-to-bin runs an episode with it, the shipped
+checkpoint loads by default, and checkpoints of another method or input size are refused."""
+
+import json
+
+import numpy as np
+import pytest
+
+from learned.checkpoint import CheckpointError
+from learned.cli_meta_train import train_main
+from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor
+from learned.meta_predictor import SHIPPED_CHECKPOINTS
+from stack.cli_make_demos import main as make_demos
+from stack.cli_pick_to_bin import main as pick_to_bin
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("goal_system")
+    data = root / "train.h5"
+    assert make_demos(["--split", "train", "--tasks", "2", "--scenes-per-task", "2", "--resolution", "32",
+                       "--out", str(data), "--workers", "1"]) == 0
+    run = root / "run"
+    assert train_main(["--method", "mlma-daml++", "--data", str(data), "--out", str(run), "--iterations", "2",
+                       "--batch", "2", "--channels", "8", "--save-every", "2"]) == 0
+    return run
+
+
+def test_pick_to_bin_runs_an_episode_with_a_trained_model_in_the_diagram(tiny_run, tmp_path, capsys):
+    out = tmp_path / "episode.json"
+    assert pick_to_bin(["--predictor", "mlma-daml++", "--checkpoint", str(tiny_run), "--episodes", "1",
+                        "--seed", "3", "--no-meshcat", "--json", str(out)]) == 0
+    payload = json.loads(out.read_text())
+    episode = payload["episodes"][0]
+    assert payload["settings"]["head"] == "C" and payload["settings"]["demo_domain"] == "human"
+    # A tiny model's goal may miss, but it must have produced one and the episode an outcome.
+    assert episode["goal_W"] is not None or episode["failure_reason"] is not None
+    assert "episode 1/1 seed 3" in capsys.readouterr().out
+
+
+def test_the_shipped_checkpoint_loads_by_default_and_predicts_on_its_input_size():
+    assert (SHIPPED_CHECKPOINTS["mlma-daml++"] / "model.safetensors").is_file()
+    predictor = make_goal_predictor("mlma-daml++")
+    size = predictor.resolution
+    rng = np.random.default_rng(0)
+    demo = Demonstration(rng.integers(0, 255, (3, size, size, 3), dtype=np.uint8), "human")
+    K = np.array([[size, 0, size / 2], [0, size, size / 2], [0, 0, 1.0]])
+    X_WC = np.eye(4)
+    X_WC[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    X_WC[2, 3] = 1.2
+    query = GoalQuery(rng.integers(0, 255, (size, size, 3), dtype=np.uint8), np.zeros((size, size), np.float32),
+                      K, X_WC, demonstration=demo)
+    prediction = predictor.predict(query)
+    assert prediction.head == "C" and np.all(np.isfinite(prediction.position_W)) and prediction.heatmap.shape == (8, 8)
+    small = GoalQuery(np.zeros((size // 2, size // 2, 3), np.uint8), np.zeros((size // 2, size // 2), np.float32),
+                      K, X_WC, demonstration=demo)
+    with pytest.raises(ValueError, match=f"must be {size} x {size}"):
+        predictor.predict(small)
+
+
+def test_a_checkpoint_of_another_method_is_refused(tiny_run):
+    with pytest.raises(CheckpointError, match="not 'daml'"):
+        make_goal_predictor("daml", checkpoint=tiny_run)
+    with pytest.raises(ValueError, match="ships no checkpoint"):
+        make_goal_predictor("tar-mil")
