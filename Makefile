@@ -14,9 +14,10 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# One oracle episode, shown live in Meshcat and saved to out/pick_to_bin.html.
+# One episode on pick-to-bin's defaults (MLMA-DAML++ from the shipped checkpoint, a human demo,
+# a held-out bin appearance), shown live in Meshcat and saved to out/pick_to_bin.html.
 demo: $(STAMP)
-	$(BIN)/pick-to-bin --predictor oracle --episodes 1 --seed 0 --html out/pick_to_bin.html --json out/pick_to_bin.json
+	$(BIN)/pick-to-bin --episodes 1 --seed 0 --html out/pick_to_bin.html --json out/pick_to_bin.json
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

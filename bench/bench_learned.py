@@ -9,7 +9,6 @@ goal system's per-episode cost. Prints JSON.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -18,9 +17,11 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from json_report import emit  # noqa: E402
 
 from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor  # noqa: E402
 from learned.maml import InnerLoopConfig  # noqa: E402
@@ -109,11 +110,7 @@ def main() -> None:
         resolution = predictor.model.config.resolution
         report["adapt_and_predict"] = {"checkpoint": str(args.checkpoint), "resolution": resolution,
                                        **adapt_predict_latency(predictor, resolution, args.repeats)}
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
+    emit(report, args.out)
 
 
 if __name__ == "__main__":

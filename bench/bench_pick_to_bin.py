@@ -7,7 +7,6 @@ real-time factor with the camera on, success over N seeded episodes. Prints JSON
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import statistics
 import sys
@@ -15,7 +14,9 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from json_report import emit  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from learned.goal_predictor import make_goal_predictor  # noqa: E402
@@ -50,11 +51,7 @@ def main() -> None:
         "total_wall_time_s": time.perf_counter() - start,
         "failures": {r.seed: r.failure_reason for r in results if not r.success},
     }
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
+    emit(report, args.out)
 
 
 if __name__ == "__main__":

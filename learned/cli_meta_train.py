@@ -33,7 +33,7 @@ from learned.meta_method import (
     method_entry,
     method_names,
 )
-from learned.task_data import TaskData, sample_meta_batch
+from learned.task_data import TaskData, enhance_images, sample_meta_batch
 from learned.train import TrainConfig, evaluate_pairs, meta_loss, pick_device
 
 # The MLMA methods adapt O(1) gains: a step of 10 (not the paper's 1e-4 over all weights)
@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--inner-steps", type=int, default=1)
     parser.add_argument("--inner-lr", type=float, help="inner step size (default: 10 for MLMA, 0.005 otherwise)")
     parser.add_argument("--first-order", action="store_true")
+    parser.add_argument("--enhance-images", action="store_true",
+                        help="random RGB transformation and noise on training images (the paper's image enhancement)")
     parser.add_argument("--save-every", type=int, default=250, help="checkpoint and validate every N iterations")
     parser.add_argument("--validation-pairs", type=int, default=64, help="pairs of --val scored at each validation")
     parser.add_argument("--device", default="auto")
@@ -83,7 +85,7 @@ def configs_from_args(args, data: TaskData) -> tuple[dict, TrainConfig]:
     train_config = TrainConfig(
         iterations=args.iterations, batch=args.batch, outer_lr=args.lr, seed=args.seed,
         support_domain=model.training_domain, save_every=args.save_every,
-        validation_pairs=args.validation_pairs,
+        validation_pairs=args.validation_pairs, enhance_images=args.enhance_images,
         inner=InnerLoopConfig(steps=args.inner_steps, step_size=inner_lr, first_order=args.first_order),
     )
     return fields, train_config
@@ -186,6 +188,8 @@ def _train(args) -> int:
     progress = tqdm(total=train_config.iterations, initial=step, desc=model_config.method, unit="it")
     while step < train_config.iterations:
         batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
+        if train_config.enhance_images:
+            batch = enhance_images(batch, rng)
         loss = meta_loss(model, batch, train_config.inner, model_config.cl_loss)
         optimizer.zero_grad()
         loss.backward()

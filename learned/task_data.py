@@ -147,6 +147,24 @@ def sample_meta_batch(data: TaskData, rng: np.random.Generator, batch: int, doma
     return batch_from_pairs(data, list(zip(support_ids, query_ids)), domain, device)
 
 
+def enhance_images(batch: MetaBatch, rng: np.random.Generator) -> MetaBatch:
+    """The paper's training-time image enhancement: a random RGB colour transformation (gain
+    per channel, 0.85-1.15, and brightness, 0.8-1.2) and gaussian noise (sigma 0.02), drawn
+    apart for each support demo (shared by its frames) and each query, so that matching the
+    target cannot lean on exact colours. Hue is kept: it is the task."""
+
+    def transform(images: torch.Tensor, leading: int) -> torch.Tensor:
+        shape = (leading,) + (1,) * (images.dim() - 4) + (3, 1, 1)
+        gains = rng.uniform(0.85, 1.15, (leading, 3)) * rng.uniform(0.8, 1.2, (leading, 1))
+        gains = torch.tensor(gains, dtype=images.dtype, device=images.device).reshape(shape)
+        noise = torch.from_numpy(rng.normal(0.0, 0.02, images.shape)).to(images)
+        return (images * gains + noise).clamp(0.0, 1.0)
+
+    support = transform(batch.support, batch.support.shape[0])
+    query = transform(batch.query, batch.query.shape[0])
+    return dataclasses.replace(batch, support=support, query=query)
+
+
 def batch_from_pairs(data: TaskData, pairs: list[tuple[int, int]], domain: str, device) -> MetaBatch:
     support_ids = [s for s, _ in pairs]
     query_ids = [q for _, q in pairs]

@@ -25,6 +25,7 @@ class TrainConfig:
     outer_lr: float = 1e-3
     seed: int = 0
     support_domain: str = "human"  # MIL trains on robot demos
+    enhance_images: bool = False  # the paper's training-time image enhancement (task_data)
     save_every: int = 250
     validation_pairs: int = 64
     inner: InnerLoopConfig = dataclasses.field(
