@@ -1,8 +1,10 @@
 """LearnedGoalSystem: the goal predictor as a Drake LeafSystem.
 
 Input ports: "robot_camera_rgb" (ImageRgba8U) and "robot_camera_depth" (ImageDepth32F).
-Output ports: "goal_position" (3: the place target, world), "goal_heatmap" (M * M scores, or
-zeros when the predictor has none) and "goal_head" (which head produced the goal, a string).
+Output ports: "goal_position" (3: the place target, world), "goal_pose" (RigidTransform X_WG:
+the place target with the world's orientation; the planner chooses the gripper's yaw),
+"goal_heatmap" (M * M scores, or zeros when the predictor has none) and "goal_head" (which
+head produced the goal, a string).
 The demonstration is a setting of the system (`set_demonstration`, before the goal ports are
 first evaluated in a context); the predictor adapts once per demonstration and the goal is
 computed, and cached, when a port is evaluated, which is when the camera renders. Nothing
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
@@ -41,6 +44,7 @@ class LearnedGoalSystem(LeafSystem):
             {self.input_port_ticket(self._rgb.get_index())},
         )
         self.DeclareVectorOutputPort("goal_position", 3, self._calc_position)
+        self.DeclareAbstractOutputPort("goal_pose", lambda: Value(RigidTransform()), self._calc_pose)
         self.DeclareVectorOutputPort("goal_heatmap", GRID_CELLS, self._calc_heatmap)
         self.DeclareAbstractOutputPort("goal_head", lambda: Value(""), self._calc_head)
 
@@ -68,6 +72,11 @@ class LearnedGoalSystem(LeafSystem):
         position = np.asarray(self._prediction_of(context).position_W, dtype=float)
         # A malformed prediction becomes NaN, which the episode refuses before planning.
         output.SetFromVector(position if position.shape == (3,) else np.full(3, np.nan))
+
+    def _calc_pose(self, context, output) -> None:
+        position = np.asarray(self._prediction_of(context).position_W, dtype=float)
+        valid = position.shape == (3,) and np.all(np.isfinite(position))
+        output.set_value(RigidTransform(position if valid else np.full(3, np.nan)))
 
     def _calc_heatmap(self, context, output) -> None:
         heatmap = self._prediction_of(context).heatmap

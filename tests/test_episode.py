@@ -144,6 +144,7 @@ def test_goal_port_carries_what_the_predictor_returned(scenario_seed0):
     set_initial_state(station, context, scenario_seed0)
     system_context = station.goal_system.GetMyContextFromRoot(context)
     np.testing.assert_allclose(station.goal_system.GetOutputPort("goal_position").Eval(system_context), goal)
+    np.testing.assert_allclose(station.goal_system.GetOutputPort("goal_pose").Eval(system_context).translation(), goal)
     assert station.goal_system.GetOutputPort("goal_head").Eval(system_context) == "fixed"
     assert np.all(station.goal_system.GetOutputPort("goal_heatmap").Eval(system_context) == 0)
     oracle = build_station(scenario_seed0, predictor=make_goal_predictor("oracle"))
