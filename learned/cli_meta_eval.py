@@ -20,6 +20,7 @@ import numpy as np
 from learned.checkpoint import CheckpointError, load_weights
 from learned.cli_meta_train import load_run
 from learned.dataset import DatasetError
+from learned.table_runs import TABLE_ROWS
 from learned.evaluation import SUPPORT_DOMAIN
 from learned.task_data import TaskData
 from learned.train import evaluate_pairs, pick_device
@@ -59,14 +60,17 @@ def gather(runs: Path) -> dict[str, dict]:
             if path.is_file():
                 for head, rate in json.loads(path.read_text())["success"].items():
                     row["splits"].setdefault(split, {}).setdefault(head, []).append(rate)
-    return rows
+    order = {row.label: index for index, row in enumerate(TABLE_ROWS)}
+    return dict(sorted(rows.items(), key=lambda item: (order.get(item[0], len(order)), item[0])))
 
 
 def cell(rates: list[float] | None) -> str:
     if not rates:
         return "-"
     values = 100 * np.asarray(rates)
-    return f"{values.mean():.1f} ± {values.std():.1f}% (n={len(values)})"
+    if len(values) == 1:
+        return f"{values[0]:.1f}% (1 seed)"
+    return f"{values.mean():.1f} ± {values.std():.1f}% ({len(values)} seeds)"
 
 
 def table_markdown(rows: dict[str, dict], runs: Path) -> str:

@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -137,6 +138,8 @@ def main(argv=None) -> int:
     def work(item):
         row, seed = item
         directory = run_directory(args.runs, row, seed)
+        if directory.is_dir() and not (directory / "config.json").is_file():
+            shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
         commands = [] if finished(directory) else [train_command(row, seed, args)]
         code = _run(commands, directory.parent / f"seed{seed}.log")
         if code == 0:
