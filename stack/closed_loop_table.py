@@ -81,8 +81,9 @@ def plot(rows: dict[str, dict[str, dict]], path: Path) -> None:
             rate = entry["summary"]["success_rate"] if entry else np.nan
             low, high = entry["summary"]["success_rate_95ci"] if entry else (np.nan, np.nan)
             rates.append(100 * rate)
-            errors[0].append(100 * (rate - low))
-            errors[1].append(100 * (high - rate))
+            # Wilson bounds can sit a rounding error inside the rate at 0% and 100%.
+            errors[0].append(max(0.0, 100 * (rate - low)) if entry else np.nan)
+            errors[1].append(max(0.0, 100 * (high - rate)) if entry else np.nan)
         axis.barh(np.arange(len(labels)) + index * width, rates, width, xerr=errors, label=title, capsize=2)
     axis.set_yticks(np.arange(len(labels)) + width * (len(COLUMNS) - 1) / 2, labels)
     axis.invert_yaxis()
