@@ -49,6 +49,8 @@ ABLATION_ROWS = (
     TableRow("mlma-daml_n3_d10", "mlma-daml", ("--n", "3", "--d", "10")),
     TableRow("mlma-daml-dagger_n3_d0.5", "mlma-daml-dagger", ("--n", "3", "--d", "0.5")),
     TableRow("mlma-daml++_n5_d0.5", "mlma-daml++", ("--n", "5", "--d", "0.5")),
+    TableRow("mlma-daml++_n7_d0.5", "mlma-daml++", ("--n", "7", "--d", "0.5")),
+    TableRow("mlma-daml++c_n7_d0.5", "mlma-daml++c", ("--n", "7", "--d", "0.5")),
     TableRow("daml-dagger", "daml-dagger"),
     TableRow("daml-star", "daml-star"),
 )
