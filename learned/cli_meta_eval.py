@@ -20,8 +20,8 @@ import numpy as np
 from learned.checkpoint import CheckpointError, load_weights
 from learned.cli_meta_train import load_run
 from learned.dataset import DatasetError
-from learned.table_runs import TABLE_ROWS
 from learned.evaluation import SUPPORT_DOMAIN
+from learned.table_runs import TABLE_ROWS
 from learned.task_data import TaskData
 from learned.train import evaluate_pairs, pick_device
 

@@ -11,7 +11,11 @@ import time
 from pathlib import Path
 
 import stack.predictors  # noqa: F401  (registers the perception-based predictors)
-from learned.goal_predictor import GoalPredictor, available_goal_predictors, make_goal_predictor
+from learned.goal_predictor import (
+    GoalPredictor,
+    available_goal_predictors,
+    make_goal_predictor,
+)
 from perception.augment import AUGMENTATIONS
 from stack.demo_source import demonstration_for
 from stack.episode import EpisodeResult, run_episode

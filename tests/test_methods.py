@@ -131,7 +131,8 @@ def test_method_options_that_do_not_apply_are_refused(tiny_split, tmp_path, caps
 
 
 def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split, tmp_path):
-    from learned.cli_meta_eval import TABLE_BEGIN, main as meta_eval
+    from learned.cli_meta_eval import TABLE_BEGIN
+    from learned.cli_meta_eval import main as meta_eval
     from learned.table_runs import main as table_runs
 
     runs = tmp_path / "runs"
