@@ -17,7 +17,7 @@ from learned.goal_predictor import (
     make_goal_predictor,
 )
 from perception.augment import AUGMENTATIONS
-from stack.demo_source import demonstration_for
+from stack.demo_source import demonstration_for, demonstration_from_file
 from stack.episode import EpisodeResult, run_episode
 from stack.scenario import CameraSpec, Scenario, ScenarioError, load_scenario
 from stack.scenario_sampler import SamplingError, sample_scenario
@@ -79,9 +79,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--no-meshcat", action="store_true", help="no live Meshcat (batch runs)")
     parser.add_argument("--plot", type=Path, help="PNG of joint positions and velocities with their limits")
     parser.add_argument("--time-step", type=float, default=DEFAULT_TIME_STEP)
-    parser.add_argument("--demo-domain", choices=("human", "robot"), default="human",
-                        help="domain of the demo rendered for predictors that need one")
+    parser.add_argument("--demo-domain", choices=("human", "robot"),
+                        help="domain of the demo for predictors that need one (default: human)")
     parser.add_argument("--noise", choices=AUGMENTATIONS, help="corrupt the demo as test2 does")
+    parser.add_argument("--demo", metavar="FILE.h5:INDEX",
+                        help="use this stored demo (its task sets the target bin of every sampled scene)")
     parser.add_argument("--checkpoint", type=Path, help="checkpoint of a learned predictor")
     parser.add_argument("--head", choices=("F", "C"), help="which head of an MLMA model predicts")
     parser.add_argument("--list-predictors", action="store_true")
@@ -96,10 +98,11 @@ def camera_for(predictor: GoalPredictor, camera: CameraSpec) -> CameraSpec:
     return dataclasses.replace(camera, width=resolution, height=resolution)
 
 
-def scenario_for(args, predictor: GoalPredictor, fixed: Scenario | None, seed: int) -> Scenario:
+def scenario_for(args, predictor: GoalPredictor, fixed: Scenario | None, seed: int, task=None) -> Scenario:
     if fixed is not None:
         return dataclasses.replace(fixed, camera=camera_for(predictor, fixed.camera))
-    return sample_scenario(seed, camera=camera_for(predictor, CameraSpec()), held_out=args.appearances == "held-out")
+    camera = camera_for(predictor, CameraSpec())
+    return sample_scenario(seed, task=task, camera=camera, held_out=args.appearances == "held-out")
 
 
 def html_path_for(base: Path, seed: int, episodes: int) -> Path:
@@ -118,6 +121,11 @@ def main(argv=None) -> int:
             raise ValueError("--time-step must lie in [0.0005, 0.01] s")
         predictor = predictor_from_args(args)
         fixed_scenario = load_scenario(args.scenario) if args.scenario else None
+        stored_demo, stored_task = None, None
+        if args.demo:
+            if args.scenario or args.noise:
+                raise ValueError("--demo sets the task of sampled scenes; it does not combine with --scenario or --noise")
+            stored_demo, stored_task = demonstration_from_file(args.demo, args.demo_domain)
         meshcat = None
         if args.html or not args.no_meshcat:
             from pydrake.geometry import Meshcat, MeshcatParams
@@ -129,12 +137,12 @@ def main(argv=None) -> int:
         results = []
         for index in range(args.episodes):
             seed = args.seed + index
-            scenario = scenario_for(args, predictor, fixed_scenario, seed)
+            scenario = scenario_for(args, predictor, fixed_scenario, seed, stored_task)
             if meshcat is not None:
                 meshcat.Delete()
-            demonstration = (
-                demonstration_for(scenario, args.demo_domain, args.noise) if predictor.needs_demonstration else None
-            )
+            demonstration = stored_demo
+            if predictor.needs_demonstration and demonstration is None:
+                demonstration = demonstration_for(scenario, args.demo_domain or "human", args.noise)
             plot = html_path_for(args.plot, scenario.seed, args.episodes) if args.plot else None
             result = run_episode(
                 scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot
@@ -159,7 +167,9 @@ def main(argv=None) -> int:
                 "settings": {
                     "checkpoint": str(args.checkpoint) if args.checkpoint else None,
                     "head": getattr(predictor, "head", None),
-                    "demo_domain": args.demo_domain if predictor.needs_demonstration else None,
+                    "demo_domain": (stored_demo.domain if stored_demo else args.demo_domain or "human")
+                    if predictor.needs_demonstration else None,
+                    "demo_file": args.demo,
                     "noise": args.noise,
                     "appearances": None if args.scenario else args.appearances,
                     "first_seed": args.seed,

@@ -1,5 +1,6 @@
 """Demonstrations for a closed-loop episode: rendered on the fly from another scene of the
-same task (the target bin's appearance), in the human or the robot domain."""
+same task (the target bin's appearance), in the human or the robot domain, or read from a
+dataset file (`FILE.h5:INDEX`), whose task then sets the scenes' target bin."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import dataclasses
 
 import numpy as np
 
+from learned.dataset import open_dataset
 from learned.goal_predictor import Demonstration
 from perception.augment import AUGMENTATIONS, augment
 from stack.camera import camera_intrinsics, camera_pose
@@ -59,3 +61,27 @@ def demonstration_for(scenario: Scenario, domain: str, noise: str | None = None,
         place_W = place_position(scene) if domain == "robot" else None
         return Demonstration(frames, domain, camera_intrinsics(demo_camera).K, camera_pose(demo_camera), place_W)
     raise ValueError(f"no demonstration scene found for seed {scenario.seed}")
+
+
+def demonstration_from_file(spec: str, domain: str | None = None) -> tuple[Demonstration, Appearance]:
+    """The demo of episode INDEX of a dataset file given as 'FILE.h5:INDEX', and its task.
+    `domain` picks human or robot frames when the episode holds both (human first otherwise)."""
+    path, separator, index_text = spec.rpartition(":")
+    if not separator or not index_text.isdigit():
+        raise ValueError(f"--demo expects FILE.h5:INDEX, got '{spec}'")
+    with open_dataset(path) as dataset:
+        index = int(index_text)
+        if index >= len(dataset):
+            raise ValueError(f"{path} has {len(dataset)} episodes; there is no index {index}")
+        episode = dataset.episode(index)
+    stored = [d for d in ("human", "robot") if f"{d}_frames" in episode]
+    if domain is not None and domain not in stored or not stored:
+        raise ValueError(f"episode {index} of {path} holds no {domain or 'human or robot'} demo (it has {stored or 'none'})")
+    domain = domain or stored[0]
+    task = episode["task_appearance"]
+    appearance = Appearance(task["hue"], task["saturation"], task["value"], task["shape"])
+    demonstration = Demonstration(
+        episode[f"{domain}_frames"], domain, episode[f"{domain}_camera_K"], episode[f"{domain}_camera_X_WC"],
+        episode["place_W"] if domain == "robot" else None,
+    )
+    return demonstration, appearance

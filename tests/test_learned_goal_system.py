@@ -63,3 +63,17 @@ def test_a_checkpoint_of_another_method_is_refused(tiny_run):
         make_goal_predictor("daml", checkpoint=tiny_run)
     with pytest.raises(ValueError, match="ships no checkpoint"):
         make_goal_predictor("tar-mil")
+
+
+def test_a_stored_demo_sets_the_task_and_bad_specs_are_one_line(tiny_run, tmp_path, capsys):
+    data = tiny_run.parent / "train.h5"
+    out = tmp_path / "stored.json"
+    assert pick_to_bin(["--predictor", "mlma-daml++", "--checkpoint", str(tiny_run), "--demo", f"{data}:1",
+                        "--demo-domain", "robot", "--episodes", "1", "--seed", "4", "--no-meshcat", "--json", str(out)]) == 0
+    settings = json.loads(out.read_text())["settings"]
+    assert settings["demo_file"] == f"{data}:1" and settings["demo_domain"] == "robot"
+    capsys.readouterr()
+    assert pick_to_bin(["--predictor", "color-match", "--demo", f"{data}:99", "--no-meshcat"]) == 2
+    assert "there is no index 99" in capsys.readouterr().err
+    assert pick_to_bin(["--predictor", "color-match", "--demo", str(tmp_path / "none.h5:0"), "--no-meshcat"]) == 2
+    assert "none.h5" in capsys.readouterr().err
