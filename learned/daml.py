@@ -35,7 +35,7 @@ from learned.meta_method import (
     MetaModel,
     MethodConfig,
     SupportLabels,
-    fully_connected,
+    hidden_layers,
     position_from_features,
     register_method,
 )
@@ -117,7 +117,7 @@ class Daml(MetaModel):
         self.config = config
         c = config.channels
         self.trunk = conv_trunk(config.trunk, 3 + 2, c)
-        self.hidden = fully_connected(2 * c, config.fc_hidden, config.fc_layers, config.fc_hidden)[:-1]
+        self.hidden = hidden_layers(2 * c, config.fc_hidden, config.fc_layers)
         self.output = nn.Linear(config.fc_hidden, 3)
         self.loss_keypoints = adaptation_loss(self.keypoint_features, config)
         self.loss_hidden = adaptation_loss(config.fc_hidden, config)

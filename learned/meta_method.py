@@ -161,9 +161,14 @@ def position_from_features(fcl: nn.Module, features: torch.Tensor) -> torch.Tens
     return fcl(features) / POSITION_SCALE + offset
 
 
+def hidden_layers(in_features: int, hidden: int, layers: int) -> nn.Sequential:
+    """`layers` x (Linear to `hidden`, ReLU): the policies' fully connected layers."""
+    modules = []
+    for index in range(layers):
+        modules += [nn.Linear(in_features if index == 0 else hidden, hidden), nn.ReLU()]
+    return nn.Sequential(*modules)
+
+
 def fully_connected(in_features: int, hidden: int, layers: int, out_features: int = 3) -> nn.Sequential:
-    modules, width = [], in_features
-    for _ in range(layers):
-        modules += [nn.Linear(width, hidden), nn.ReLU()]
-        width = hidden
-    return nn.Sequential(*modules, nn.Linear(width, out_features))
+    """hidden_layers, then a linear output."""
+    return nn.Sequential(*hidden_layers(in_features, hidden, layers), nn.Linear(hidden if layers else in_features, out_features))

@@ -24,7 +24,7 @@ from learned.meta_method import (
     MetaModel,
     MethodConfig,
     SupportLabels,
-    fully_connected,
+    hidden_layers,
     position_from_features,
     register_method,
 )
@@ -55,8 +55,7 @@ class Mil(MetaModel):
         c = config.channels
         self.trunk = conv_trunk("plain5", 3 + 2, c)
         self.bias_transformation = nn.Parameter(torch.zeros(config.bias_transformation))
-        self.hidden = fully_connected(2 * c + config.bias_transformation, config.fc_hidden, config.fc_layers,
-                                      config.fc_hidden)[:-1]
+        self.hidden = hidden_layers(2 * c + config.bias_transformation, config.fc_hidden, config.fc_layers)
         self.pre_update_head = nn.Linear(config.fc_hidden, 3)
         self.post_update_head = nn.Linear(config.fc_hidden, 3)
 
