@@ -78,13 +78,12 @@ def configs_from_args(args, data: TaskData) -> tuple[dict, TrainConfig]:
                 raise ValueError(f"--{flag} applies to the MLMA methods, not '{args.method}'")
             fields[field] = value
     fields.update(model_options(args.method, args.model_option))
-    model = build_model(args.method, **fields)
     inner_lr = args.inner_lr
     if inner_lr is None:
         inner_lr = DEFAULT_INNER_LR["mlma" if args.method.startswith("mlma") else "other"]
     train_config = TrainConfig(
         iterations=args.iterations, batch=args.batch, outer_lr=args.lr, seed=args.seed,
-        support_domain=model.training_domain, save_every=args.save_every,
+        support_domain=method_entry(args.method).model_type.training_domain, save_every=args.save_every,
         validation_pairs=args.validation_pairs, enhance_images=args.enhance_images,
         inner=InnerLoopConfig(steps=args.inner_steps, step_size=inner_lr, first_order=args.first_order),
     )

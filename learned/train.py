@@ -96,13 +96,13 @@ def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: 
                 phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(task), inner, training=False)
             outputs = _predict(model, phi, buffers, batch.query[task : task + 1], demo)
             target = data.target_centre_W[query_id]
-            for head, position in head_positions(model, outputs, data, query_id).items():
+            for head, position in head_positions(outputs, data, query_id).items():
                 results[head].append(bool(np.linalg.norm(position[:2] - target[:2]) <= SUCCESS_RADIUS))
     model.train()
     return {head: float(np.mean(v)) for head, v in results.items() if v}
 
 
-def head_positions(model: MetaModel, outputs: dict, data: TaskData, query_id: int) -> dict[str, np.ndarray]:
+def head_positions(outputs: dict, data: TaskData, query_id: int) -> dict[str, np.ndarray]:
     positions = {}
     if "position" in outputs:
         positions["F"] = outputs["position"][0].detach().cpu().numpy()
