@@ -1,4 +1,5 @@
-"""Reference predictors that learn nothing: the ground truth, and a uniformly random bin."""
+"""Reference predictors that learn nothing: the ground truth, the ground truth as the CL head
+would have to give it (the centre of the target's grid cell), and a uniformly random bin."""
 
 from __future__ import annotations
 
@@ -10,6 +11,9 @@ from learned.goal_predictor import (
     GoalQuery,
     register_goal_predictor,
 )
+from learned.train import BIN_TOP_HEIGHT
+from perception.calibration import CameraCalibration
+from perception.grid import cell_to_world, world_to_cell
 
 
 @register_goal_predictor("oracle")
@@ -20,6 +24,22 @@ class OraclePredictor(GoalPredictor):
         if query.privileged_target_W is None:
             raise ValueError("the oracle needs the privileged target; this query has none")
         return GoalPrediction(np.asarray(query.privileged_target_W, dtype=float), head="oracle")
+
+
+@register_goal_predictor("oracle-cell")
+class OracleCellPredictor(GoalPredictor):
+    """T(cell of the true target): the best a grid head (P = T(argmax cell), Eq. 11) can do,
+    since a cell's centre may lie more than 8 cm from a bin centre inside it."""
+
+    def __init__(self, grid_size: int = 8):
+        self.grid_size = grid_size
+
+    def predict(self, query: GoalQuery) -> GoalPrediction:
+        target = OraclePredictor().predict(query).position_W
+        height, width = query.rgb.shape[:2]
+        calibration = CameraCalibration(query.K, query.X_WC, width, height)
+        cell = world_to_cell(target, calibration, self.grid_size)
+        return GoalPrediction(cell_to_world(cell, calibration, BIN_TOP_HEIGHT, self.grid_size), head="oracle-cell")
 
 
 @register_goal_predictor("random")

@@ -2,6 +2,7 @@
 
     meta-train --method mlma-daml++ --data train.h5 --out runs/mlma --iterations 2000
     meta-train --out runs/mlma --resume            # continues exactly where it stopped
+    meta-train --out runs/mlma --resume --iterations 4000   # ... and on to 4000 iterations
 """
 
 from __future__ import annotations
@@ -36,9 +37,11 @@ from learned.meta_method import (
 from learned.task_data import TaskData, enhance_images, sample_meta_batch
 from learned.train import TrainConfig, evaluate_pairs, meta_loss, pick_device
 
-# The MLMA methods adapt O(1) gains: a step of 10 (not the paper's 1e-4 over all weights)
-# lets one step move them. The others adapt all policy weights with MIL's step, 0.005.
-DEFAULT_INNER_LR = {"mlma": 10.0, "other": 0.005}
+# The MLMA methods adapt only their target prototypes, whose inner gradient is divided by the
+# size of AO_k: a step of 50 (not the paper's 1e-4 over all weights) lets one step carry them
+# most of the way to the demo's descriptor (validation C 83% at 50 and 82% at 200 alike).
+# The others adapt all policy weights with MIL's step, 0.005.
+DEFAULT_INNER_LR = {"mlma": 50.0, "other": 0.005}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,12 +52,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--d", type=float, help="decay factor of Eq. 5 (MLMA methods; default 0.5)")
     parser.add_argument("--channels", type=int, default=32)
     parser.add_argument("--model-option", action="append", default=[], metavar="FIELD=VALUE",
-                        help="set any field of the method's config (e.g. hue_channels=false); repeatable")
+                        help="set any field of the method's config (e.g. hue_bins=0); repeatable")
     parser.add_argument("--data", type=Path, nargs="+", help="train split file(s) of one resolution")
     parser.add_argument("--val", type=Path, help="a split to report validation success on")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--iterations", type=int, default=2000)
+    parser.add_argument("--iterations", type=int, help="default 2000; with --resume, extends the run to this many")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--inner-steps", type=int, default=1)
@@ -82,7 +85,7 @@ def configs_from_args(args, data: TaskData) -> tuple[dict, TrainConfig]:
     if inner_lr is None:
         inner_lr = DEFAULT_INNER_LR["mlma" if args.method.startswith("mlma") else "other"]
     train_config = TrainConfig(
-        iterations=args.iterations, batch=args.batch, outer_lr=args.lr, seed=args.seed,
+        iterations=args.iterations or 2000, batch=args.batch, outer_lr=args.lr, seed=args.seed,
         support_domain=method_entry(args.method).model_type.training_domain, save_every=args.save_every,
         validation_pairs=args.validation_pairs, enhance_images=args.enhance_images,
         inner=InnerLoopConfig(steps=args.inner_steps, step_size=inner_lr, first_order=args.first_order),
@@ -150,6 +153,8 @@ def _train(args) -> int:
         val_path = Path(saved["val"]) if saved.get("val") else None
         fields = {k: v for k, v in saved["model"].items() if k != "method"}
         method = saved["method"]
+        if args.iterations:
+            train_config = dataclasses.replace(train_config, iterations=args.iterations)
     else:
         if args.data is None:
             raise ValueError("--data is required for a new run")

@@ -112,4 +112,5 @@ def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
 
 def _import_builtin_predictors() -> None:
     importlib.import_module("learned.baselines")
+    importlib.import_module("learned.hue_histogram_match")
     importlib.import_module("learned.meta_predictor")

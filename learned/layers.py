@@ -77,6 +77,17 @@ def hue_saturation_value(images: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
     return hue, spread / (brightest + 1e-6), brightest
 
 
+def hue_histogram(images: torch.Tensor, bins: int) -> torch.Tensor:
+    """A soft histogram of hue per pixel: bin j holds s v exp(-d(h, j / bins)^2 / 2 sigma^2)
+    with d the distance on the hue circle and sigma half a bin. ... x 3 x H x W -> ... x bins x H x W."""
+    hue, saturation, value = hue_saturation_value(images)
+    centres = torch.arange(bins, device=images.device, dtype=images.dtype) / bins
+    distance = (hue.unsqueeze(-3) - centres[:, None, None]).abs()
+    distance = torch.minimum(distance, 1 - distance)
+    sigma = 0.5 / bins
+    return (saturation * value).unsqueeze(-3) * torch.exp(-0.5 * (distance / sigma) ** 2)
+
+
 def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: int) -> torch.Tensor:
     """Cells (max-pooled by `pool`) where a saturated colour of `hue` is in the last frame and
     was not in the first: where the demonstrated object came to rest. 3 x H x W -> H/p x W/p."""

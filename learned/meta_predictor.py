@@ -52,7 +52,7 @@ class MetaPredictor(GoalPredictor):
             raise ValueError(f"{self.method} has heads {list(model.output_heads)}, not '{head}'")
         self.head, self.inner = head, train_config.inner
         self._adapted = None
-        self._demo_key = None
+        self._adapted_to = None
         self._demo = None
 
     @property
@@ -71,10 +71,11 @@ class MetaPredictor(GoalPredictor):
         self._demo = to_images(demonstration.frames, self.device)
         with torch.enable_grad():
             self._adapted = adapt_to_demo(self.model, self._demo, labels, self.inner, training=False)
-        self._demo_key = id(demonstration)
+        # The demo itself, not its id(): a freed demo's id can be reused by the next one.
+        self._adapted_to = demonstration
 
     def predict(self, query: GoalQuery) -> GoalPrediction:
-        if query.demonstration is not None and id(query.demonstration) != self._demo_key:
+        if query.demonstration is not None and query.demonstration is not self._adapted_to:
             self.adapt(query.demonstration)
         if self._adapted is None:
             raise ValueError(f"{self.method} needs a demonstration before it can predict")

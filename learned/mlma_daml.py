@@ -8,18 +8,24 @@ L_inner = sum_k alpha_k ||AO_k||^2 (Eq. 4, alpha_k of Eq. 5). The FCL head regre
 place position from the query; MLMA-DAML++ adds the CL head on F_fused = sum_k alpha_k F_k
 (Eq. 9), an M x M map trained against the one-hot target cell (Eq. 10), L = L_FCL + L_CL.
 
-Our choices where the paper is silent (SPEC 4: plain DAML keypoints stay at chance):
-- f_k, the input of head k's last layer, holds the per-frame soft-argmax keypoints of F_k and
-  a descriptor of the first frame's F_k pooled where the object came to rest: a learned
-  attention over F_k(last) - F_k(first) plus a fixed prior, the cells where the object's
-  colour (the robot knows what it holds) appeared between the first and the last frame; the
-  descriptor is standardised across channels and multiplied channel-wise by a gain g_k.
-- The inner loop adapts only the gains g_k (initialised to 1). d L_inner / d g_k is the
-  pooled descriptor times a learned per-channel factor, so phi's gains carry the target
-  bin's appearance; the query's F_k are scaled by the adapted gains before fusion, and the CL
-  head adds an explicit correlation of the gains' departure from 1 with the query's
-  standardised features at every location (SPEC 4: per-channel gains alone stayed at chance;
-  a descriptor correlated with query features learned).
+Our choices where the paper is silent (SPEC 4: plain DAML keypoints stay at chance; a
+descriptor pooled where the demo ended and compared with the query learns), measured in
+docs/learning_notes.md:
+- F_k carries, besides the head's conv channels, the image's RGB and a soft hue histogram
+  (`hue_bins`), average-pooled to F_k's resolution.
+- Where the demo ended: a learned attention over F_k(last) - F_k(first) plus a fixed prior,
+  the cells where the object's colour (the robot knows what it holds) appeared. The
+  descriptor d_k is F_k of the first frame pooled there: the bin before the hand covered it.
+- f_k = [h_k; d_k - p_k], h_k the temporal network's output on the keypoints of each frame
+  and p_k a target prototype. W_k has two blocks. Its block on h_k reaches the conv and RGB
+  channels: a demo-dependent shift of where their prototype lands. Its block on d_k - p_k is
+  diagonal.
+- The inner loop adapts only the prototypes p_k: one step moves each towards d_k, so phi
+  holds the demonstrated bin's appearance.
+- The adapted F_k of a query are F_k's conv and RGB channels, their squared discrepancy
+  from p_k, and the overlap of the location's hue histogram with p_k's. These are
+  comparisons rather than learned projections, so they carry over to hues held out of
+  training.
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from learned.layers import (
     TemporalAdaptation,
     add_coordinates,
     colour_appeared,
-    hue_saturation_value,
+    hue_histogram,
     spatial_soft_argmax,
 )
 from learned.maml import attention_factors
@@ -58,9 +64,10 @@ class MlmaConfig(MethodConfig):
     temporal_filters: int = 32
     # The robot knows the object it moves: a yellow block (hue 0.14 of the colour circle).
     object_hue: float = 0.14
-    # Append the hue as (s cos 2 pi h, s sin 2 pi h) to every F_k besides RGB: a colour code
-    # that changes less than RGB between the human and the robot camera's lighting.
-    hue_channels: bool = True
+    # Append a soft hue histogram of this many bins to every F_k besides RGB (0: RGB only).
+    # Hue barely changes between the human and the robot camera, and a histogram pooled over a
+    # region keeps the bin's hue apart from the table's instead of averaging them.
+    hue_bins: int = 32
 
     @property
     def fixed_kernel(self) -> bool:
@@ -97,21 +104,31 @@ class MlmaDaml(MetaModel):
         self.heads = nn.ModuleList(ConvNormRelu(c, c, kernel) for kernel in kernels)
         # Each F_k also carries the image's colour at its resolution (RGB, and hue when
         # configured), so that a pooled descriptor holds the bin's colour from the first step.
-        width = c + 3 + (2 if config.hue_channels else 0)
+        width = c + 3 + config.hue_bins
+        self.compared = c + 3  # F_k's channels compared channel by channel; the hue bins, as one histogram
         self.change_attention = nn.ModuleList(nn.Conv2d(width, 1, 1) for _ in kernels)
         self.change_prior = nn.Parameter(torch.tensor(10.0))
-        self.gains = nn.ParameterList(nn.Parameter(torch.ones(width)) for _ in kernels)
-        self.adaptation = nn.ModuleList(
-            TemporalAdaptation(2 * width + width, config.frames, config.temporal_filters) for _ in kernels
-        )
+        # The adapted parameters: head k's target prototype p_k, where the demo's target sits
+        # in F_k's space (theta holds where it sits before any demo).
+        self.prototypes = nn.ParameterList(nn.Parameter(torch.zeros(width)) for _ in kernels)
+        self.adaptation = nn.ModuleList(TemporalAdaptation(2 * width, config.frames, config.temporal_filters) for _ in kernels)
+        # AO_k = W_k [h_k; d_k - p_k] + b_k (f_k: the temporal network's output h_k per frame
+        # and the target's discrepancy). W_k's block on h_k (with b_k) reaches the conv and RGB
+        # channels only: a demo-dependent shift of where their prototype lands. Its block on
+        # the discrepancy is diagonal, so one step moves each channel of p_k straight towards
+        # d_k, with one scale for all hue bins: a held-out hue's bins never see a training
+        # target, so they must be treated like every other bin.
+        self.temporal_weights = nn.ModuleList(nn.Linear(config.temporal_filters, self.compared) for _ in kernels)
+        self.discrepancy_scales = nn.ParameterList(nn.Parameter(torch.ones(self.compared + 1)) for _ in kernels)
+        adapted_width = 2 * self.compared + (1 if config.hue_bins else 0)
         if config.use_fcl:
-            self.fcl = fully_connected(2 * width, config.fc_hidden, 2)
+            self.fcl_attention = nn.Conv2d(adapted_width, adapted_width, 1)
+            self.fcl = fully_connected(2 * adapted_width, config.fc_hidden, 2)
         if config.use_cl:
-            self.cl = nn.Sequential(ConvNormRelu(width, c, 3), nn.Conv2d(c, 1, 1))
-            self.correlation_scale = nn.Parameter(torch.tensor(1.0))
+            self.cl = nn.Sequential(ConvNormRelu(adapted_width, c, 3), nn.Conv2d(c, 1, 1))
 
     def adapted_parameter_names(self) -> tuple[str, ...]:
-        return tuple(f"gains.{k}" for k in range(len(self.gains)))
+        return tuple(f"prototypes.{k}" for k in range(len(self.prototypes)))
 
     def head_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4."""
@@ -120,15 +137,12 @@ class MlmaDaml(MetaModel):
         return [torch.cat([head(shallow), colour], dim=1) for head in self.heads]
 
     def colour_channels(self, images: torch.Tensor) -> torch.Tensor:
-        if not self.config.hue_channels:
+        if not self.config.hue_bins:
             return images
-        hue, saturation, _ = hue_saturation_value(images)
-        angle = 2 * torch.pi * hue
-        return torch.cat([images, torch.stack([saturation * angle.cos(), saturation * angle.sin()], dim=-3)], dim=-3)
+        return torch.cat([images, hue_histogram(images, self.config.hue_bins)], dim=-3)
 
     def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""
-        frames = demo.shape[0]
         total = demo.new_zeros(())
         appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, 4).flatten()
         for k, features in enumerate(self.head_features(demo)):
@@ -139,34 +153,39 @@ class MlmaDaml(MetaModel):
             # Pooled from the first frame, where the demo ends: the bin as it looked before the
             # object and the hand covered it (SPEC 4's measured relational recipe).
             pooled = (features[0].flatten(1) * attention).sum(dim=1)
-            # Standardised across channels, so the inner gradient carries what makes this
-            # demo's target differ from any other, not the mean response all demos share.
-            descriptor = (pooled - pooled.mean()) / (pooled.std() + 1e-5) * self.gains[k]
-            keypoints = spatial_soft_argmax(features)  # T x 2C
-            sequence = torch.cat([keypoints, descriptor.expand(frames, -1)], dim=1).T[None]
-            output = self.adaptation[k](sequence)
+            keypoints = spatial_soft_argmax(features).T[None]  # 1 x 2C x T
+            # The inner step then gives p_k + (2 eta alpha_k / |AO_k|) s_k (W h_k + b_k + s_k (d_k - p_k)).
+            n = self.compared
+            scales = self.discrepancy_scales[k]
+            discrepancy = torch.cat([scales[:n], scales[n:].expand(len(pooled) - n)]) * (pooled - self.prototypes[k])
+            shift = self.temporal_weights[k](self.adaptation[k](keypoints)[0].T)  # T x n
+            output = torch.cat([shift + discrepancy[:n], discrepancy[n:].expand(len(shift), -1)], dim=1)
             total = total + self.alphas[k] * output.pow(2).mean()
         return total
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         """query: B x 3 x R x R -> "position" (B x 3, metres) and/or "grid_logits" (B x M x M)."""
-        features = self.head_features(query)
-        fused = sum(self.alphas[k] * f * self.gains[k][None, :, None, None] for k, f in enumerate(features))
+        fused = sum(self.alphas[k] * f for k, f in enumerate(self.adapted_features(query)))
         outputs = {}
         if self.config.use_fcl:
-            outputs["position"] = position_from_features(self.fcl, spatial_soft_argmax(fused))
+            keypoints = spatial_soft_argmax(self.fcl_attention(fused))
+            outputs["position"] = position_from_features(self.fcl, keypoints)
         if self.config.use_cl:
-            logits = self.cl(fused) + self.correlation_scale * self._gain_correlation(features)
             m = self.config.grid_size
-            outputs["grid_logits"] = nn.functional.adaptive_avg_pool2d(logits, m)[:, 0]
+            outputs["grid_logits"] = nn.functional.adaptive_avg_pool2d(self.cl(fused), m)[:, 0]
         return outputs
 
-    def _gain_correlation(self, features: list[torch.Tensor]) -> torch.Tensor:
-        """sum_k alpha_k <g_k - 1, F_k(x)>: the gains' departure from 1, which after the inner
-        step is the demo's descriptor times learned factors, correlated with the query's
-        per-location standardised features. B x 1 x H x W."""
-        total = 0.0
-        for k, f in enumerate(features):
-            standardised = (f - f.mean(dim=1, keepdim=True)) / (f.std(dim=1, keepdim=True) + 1e-5)
-            total = total + self.alphas[k] * (standardised * (self.gains[k] - 1.0)[None, :, None, None]).sum(1, keepdim=True)
-        return total
+    def adapted_features(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """Head k's output after adaptation: F_k's conv and RGB channels with their squared
+        discrepancy from the adapted prototype p_k, and the overlap of each location's hue
+        histogram with p_k's. Comparisons, not learned projections, so that a bin of a hue
+        never seen in training still matches a demo of that hue."""
+        adapted = []
+        for f, p in zip(self.head_features(images), self.prototypes):
+            n = self.compared
+            parts = [f[:, :n], (f[:, :n] - p[None, :n, None, None]).pow(2)]
+            if self.config.hue_bins:
+                hue = p[n:] / (p[n:].norm() + 1e-6)
+                parts.append((f[:, n:] * hue[None, :, None, None]).sum(1, keepdim=True))
+            adapted.append(torch.cat(parts, dim=1))
+        return adapted

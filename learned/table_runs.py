@@ -51,6 +51,8 @@ ABLATION_ROWS = (
     TableRow("mlma-daml++_n5_d0.5", "mlma-daml++", ("--n", "5", "--d", "0.5")),
     TableRow("mlma-daml++_n7_d0.5", "mlma-daml++", ("--n", "7", "--d", "0.5")),
     TableRow("mlma-daml++c_n7_d0.5", "mlma-daml++c", ("--n", "7", "--d", "0.5")),
+    # Without the hue histogram in F_k (RGB only): what the colour encoding contributes.
+    TableRow("mlma-daml++_n3_d0.5_rgb", "mlma-daml++", ("--n", "3", "--d", "0.5", "--model-option", "hue_bins=0")),
     TableRow("daml-dagger", "daml-dagger"),
     TableRow("daml-star", "daml-star"),
 )

@@ -21,7 +21,7 @@ def _query(**kwargs):
 
 
 def test_registry_lists_the_first_entries():
-    assert {"oracle", "random"} <= set(available_goal_predictors())
+    assert {"oracle", "oracle-cell", "random", "hue-histogram"} <= set(available_goal_predictors())
 
 
 def test_oracle_returns_the_privileged_target():
@@ -29,6 +29,20 @@ def test_oracle_returns_the_privileged_target():
     np.testing.assert_allclose(prediction.position_W, [0.5, 0.1, 0.08])
     with pytest.raises(ValueError, match="privileged"):
         make_goal_predictor("oracle").predict(_query())
+
+
+def test_oracle_cell_gives_the_centre_of_the_targets_grid_cell():
+    # A 64 px camera 1 m above the table, looking down: a cell is 8 px, 0.115 m at the bin tops.
+    K = np.array([[64.0, 0.0, 32.0], [0.0, 64.0, 32.0], [0.0, 0.0, 1.0]])
+    X_WC = np.eye(4)
+    X_WC[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    X_WC[:3, 3] = [0.5, 0.0, 1.0]
+    query = GoalQuery(np.zeros((64, 64, 3), np.uint8), np.zeros((64, 64), np.float32), K, X_WC,
+                      privileged_target_W=np.array([0.52, 0.03, 0.08]))
+    position = make_goal_predictor("oracle-cell").predict(query).position_W
+    # The target projects into cell (3, 4), right of and above the image centre. That cell's
+    # centre pixel is 3.5 px right and 4.5 px above the principal point (pixel centres at integers).
+    np.testing.assert_allclose(position, [0.5 + 0.92 * 3.5 / 64, 0.92 * 4.5 / 64, 0.08], atol=1e-9)
 
 
 def test_random_picks_every_bin_at_about_chance():

@@ -32,10 +32,9 @@ def _train(data, out, iterations, extra=()):
 def test_resume_continues_exactly(tiny_train, tmp_path):
     _train(tiny_train, tmp_path / "straight", 4)
     _train(tiny_train, tmp_path / "pieces", 2)
-    config = json.loads((tmp_path / "pieces/config.json").read_text())
-    config["train"]["iterations"] = 4
-    (tmp_path / "pieces/config.json").write_text(json.dumps(config))
-    assert train_main(["--out", str(tmp_path / "pieces"), "--resume"]) == 0
+    # A resumed run can be extended past the iterations it was started with.
+    assert train_main(["--out", str(tmp_path / "pieces"), "--resume", "--iterations", "4"]) == 0
+    assert json.loads((tmp_path / "pieces/config.json").read_text())["train"]["iterations"] == 4
     straight = load_file(str(tmp_path / "straight/model.safetensors"))
     pieces = load_file(str(tmp_path / "pieces/model.safetensors"))
     for name in straight:

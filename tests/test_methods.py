@@ -32,7 +32,7 @@ def _batch(tasks=3, seed=0):
 
 
 def _inner(method):
-    return InnerLoopConfig(step_size=10.0 if method.startswith("mlma") else 0.005)
+    return InnerLoopConfig(step_size=50.0 if method.startswith("mlma") else 0.005)
 
 
 def test_the_papers_methods_and_baselines_are_registered():

@@ -1,0 +1,95 @@
+"""MLMA-DAML's colour pathway: one inner step carries the demonstrated bin's hue into the
+target prototypes, and the adapted query features then single out a bin of that hue; the
+same pathway without learning (the hue-histogram baseline) picks that bin too."""
+
+import colorsys
+
+import numpy as np
+import torch
+
+from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor
+from learned.layers import hue_histogram
+from learned.maml import InnerLoopConfig
+from learned.mlma_daml import MlmaConfig, MlmaDaml
+from learned.train import adapt_to_demo
+
+R = 64
+TARGET_HUE, OTHER_HUE, OBJECT_HUE = 0.60, 0.30, 0.14
+
+
+def _paint(image, hue, rows, columns):
+    image[:, rows, columns] = torch.tensor(colorsys.hsv_to_rgb(hue, 0.8, 0.8))[:, None, None]
+
+
+def _scene(with_object: bool, target_hue=TARGET_HUE, other_hue=OTHER_HUE) -> torch.Tensor:
+    """A grey table with a bin of target_hue (top left) and one of other_hue (bottom right);
+    with the object, a yellow block lies in the target bin."""
+    image = torch.full((3, R, R), 0.5)
+    _paint(image, target_hue, slice(8, 24), slice(8, 24))
+    _paint(image, other_hue, slice(40, 56), slice(40, 56))
+    if with_object:
+        _paint(image, OBJECT_HUE, slice(13, 19), slice(13, 19))
+    return image
+
+
+def _uint8(image: torch.Tensor) -> np.ndarray:
+    return (image.movedim(-3, -1) * 255).round().to(torch.uint8).numpy()
+
+
+def test_hue_histogram_peaks_at_the_hue_on_the_circle_and_ignores_grey():
+    image = torch.zeros(3, 2, 2)
+    image[:, 0, 0] = torch.tensor(colorsys.hsv_to_rgb(0.25, 1.0, 1.0))
+    image[:, 0, 1] = torch.tensor(colorsys.hsv_to_rgb(0.995, 1.0, 1.0))  # next to bin 0 across the seam
+    image[:, 1, 0] = 0.5  # grey: no hue
+    histogram = hue_histogram(image, 32)
+    assert histogram.shape == (32, 2, 2)
+    assert int(histogram[:, 0, 0].argmax()) == 8
+    assert int(histogram[:, 0, 1].argmax()) == 0
+    assert histogram[:, 1, 0].max() < 1e-3
+
+
+def test_one_inner_step_carries_the_demonstrated_bins_hue_to_the_query():
+    torch.manual_seed(0)
+    model = MlmaDaml(MlmaConfig(method="mlma-daml++", resolution=R, channels=8))
+    demo = torch.stack([_scene(False), _scene(False), _scene(True)])
+    phi, buffers = adapt_to_demo(model, demo, None, InnerLoopConfig(step_size=50.0), training=False)
+
+    n = model.compared
+    for k in range(model.config.num_heads):
+        before, after = model.prototypes[k].detach(), phi[f"prototypes.{k}"]
+        assert torch.equal(before, torch.zeros_like(before))
+        hue_part = after[n:]
+        assert int(hue_part.argmax()) == round(TARGET_HUE * model.config.hue_bins)
+
+    # The hue-overlap channel of the adapted query features is high on the target bin only.
+    query = _scene(False).flip(-1, -2)[None]  # the bins moved: target bottom right
+    with torch.no_grad():
+        for name, value in phi.items():
+            if name.startswith("prototypes."):
+                model.get_parameter(name).copy_(value)
+        overlap = model.adapted_features(query)[0][0, -1]  # R/4 x R/4
+    target_cell, other_cell = overlap[11, 11], overlap[3, 3]
+    assert target_cell > 5 * other_cell.clamp(min=1e-6)
+
+
+def test_hue_histogram_baseline_picks_the_demonstrated_hue_and_readapts_to_each_new_demo():
+    # A camera 1 m above the table looking straight down.
+    K = np.array([[R, 0.0, R / 2], [0.0, R, R / 2], [0.0, 0.0, 1.0]])
+    X_WC = np.eye(4)
+    X_WC[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    X_WC[:3, 3] = [0.5, 0.0, 1.0]
+    query_rgb = _uint8(_scene(False).flip(-1, -2))  # target hue now bottom right
+
+    def goal_for(target_hue, other_hue, predictor):
+        demo = torch.stack([_scene(False, target_hue, other_hue)] * 2 + [_scene(True, target_hue, other_hue)])
+        demonstration = Demonstration(_uint8(demo), "human")
+        query = GoalQuery(query_rgb, np.zeros((R, R), np.float32), K, X_WC, demonstration=demonstration)
+        return predictor.predict(query).position_W
+
+    predictor = make_goal_predictor("hue-histogram")
+    first = goal_for(TARGET_HUE, OTHER_HUE, predictor)
+    # A new demo, the first one freed: the predictor must adapt again, not reuse the old hue.
+    second = goal_for(OTHER_HUE, TARGET_HUE, predictor)
+    assert first[0] > 0.5 and first[1] < 0.0  # the image's bottom right: +x, -y in the world
+    np.testing.assert_allclose(second, goal_for(OTHER_HUE, TARGET_HUE, make_goal_predictor("hue-histogram")))
+    assert np.linalg.norm(first[:2] - second[:2]) > 0.2
