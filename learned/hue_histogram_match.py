@@ -11,12 +11,10 @@ from torch import nn
 
 from learned.goal_predictor import Demonstration, GoalPrediction, GoalPredictor, GoalQuery, register_goal_predictor
 from learned.layers import colour_appeared, hue_histogram
-from learned.mlma_daml import MlmaConfig
+from learned.mlma_daml import FEATURE_STRIDE, MlmaConfig
 from learned.task_data import to_images
 from learned.train import grid_goal
 from perception.calibration import CameraCalibration
-
-FEATURE_STRIDE = 4  # F_k's resolution in MLMA-DAML: R / 4
 
 
 @register_goal_predictor("hue-histogram")

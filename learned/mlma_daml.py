@@ -53,6 +53,7 @@ from learned.meta_method import (
 )
 
 MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
+FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions
 
 
 @dataclasses.dataclass
@@ -102,8 +103,9 @@ class MlmaDaml(MetaModel):
         self.trunk = nn.Sequential(ConvNormRelu(3 + 2, c, 3, 2), ConvNormRelu(c, c, 3, 2))
         kernels = [3 if config.fixed_kernel else 2 * k + 1 for k in range(1, config.num_heads + 1)]
         self.heads = nn.ModuleList(ConvNormRelu(c, c, kernel) for kernel in kernels)
-        # Each F_k also carries the image's colour at its resolution (RGB, and hue when
-        # configured), so that a pooled descriptor holds the bin's colour from the first step.
+        # Each F_k also carries the image's colour at its resolution (RGB and, unless
+        # hue_bins = 0, the hue histogram), so a pooled descriptor holds the bin's colour from
+        # the first step.
         width = c + 3 + config.hue_bins
         self.compared = c + 3  # F_k's channels compared channel by channel; the hue bins, as one histogram
         self.change_attention = nn.ModuleList(nn.Conv2d(width, 1, 1) for _ in kernels)
@@ -133,7 +135,7 @@ class MlmaDaml(MetaModel):
     def head_features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4."""
         shallow = self.trunk(add_coordinates(images))
-        colour = nn.functional.avg_pool2d(self.colour_channels(images), 4)
+        colour = nn.functional.avg_pool2d(self.colour_channels(images), FEATURE_STRIDE)
         return [torch.cat([head(shallow), colour], dim=1) for head in self.heads]
 
     def colour_channels(self, images: torch.Tensor) -> torch.Tensor:
@@ -144,7 +146,7 @@ class MlmaDaml(MetaModel):
     def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""
         total = demo.new_zeros(())
-        appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, 4).flatten()
+        appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE).flatten()
         for k, features in enumerate(self.head_features(demo)):
             change = features[-1] - features[0]
             # A prior on top of the learned attention: where the object came to rest.
