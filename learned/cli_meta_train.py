@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--val", type=Path, help="a split to report validation success on")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--iterations", type=int, help="default 2000; with --resume, extends the run to this many")
+    parser.add_argument("--iterations", type=int, help=f"default {TrainConfig.iterations}; with --resume, extends the run to this many")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--inner-steps", type=int, default=1)
@@ -85,7 +85,7 @@ def configs_from_args(args, data: TaskData) -> tuple[dict, TrainConfig]:
     if inner_lr is None:
         inner_lr = DEFAULT_INNER_LR["mlma" if args.method.startswith("mlma") else "other"]
     train_config = TrainConfig(
-        iterations=args.iterations or 2000, batch=args.batch, outer_lr=args.lr, seed=args.seed,
+        iterations=args.iterations or TrainConfig.iterations, batch=args.batch, outer_lr=args.lr, seed=args.seed,
         support_domain=method_entry(args.method).model_type.training_domain, save_every=args.save_every,
         validation_pairs=args.validation_pairs, enhance_images=args.enhance_images,
         inner=InnerLoopConfig(steps=args.inner_steps, step_size=inner_lr, first_order=args.first_order),
