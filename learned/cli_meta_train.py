@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--inner-lr", type=float, help="inner step size (default: 10 for MLMA, 0.005 otherwise)")
     parser.add_argument("--first-order", action="store_true")
     parser.add_argument("--enhance-images", action="store_true",
-                        help="random RGB transformation and noise on training images (the paper's image enhancement)")
+                        help="the paper's image enhancement on support demos: noise or an RGB transformation at Test Set 2's levels")
     parser.add_argument("--save-every", type=int, default=250, help="checkpoint and validate every N iterations")
     parser.add_argument("--validation-pairs", type=int, default=64, help="pairs of --val scored at each validation")
     parser.add_argument("--device", default="auto")

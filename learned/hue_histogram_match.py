@@ -22,8 +22,9 @@ class HueHistogramMatch(GoalPredictor):
     needs_demonstration = True
 
     def __init__(self, bins: int = MlmaConfig.hue_bins, prior_weight: float = 10.0, grid_size: int = 8,
-                 resolution: int = MlmaConfig.resolution):
+                 resolution: int = MlmaConfig.resolution, saturation_floor: float = MlmaConfig.hue_saturation_floor):
         self.bins, self.prior_weight, self.grid_size = bins, prior_weight, grid_size
+        self.saturation_floor = saturation_floor
         # pick-to-bin renders the robot camera at this size: the shipped model's input size.
         self.resolution = resolution
         self._target: torch.Tensor | None = None
@@ -34,7 +35,7 @@ class HueHistogramMatch(GoalPredictor):
         frames = to_images(demonstration.frames, "cpu")
         appeared = colour_appeared(frames[0], frames[-1], MlmaConfig.object_hue, FEATURE_STRIDE).flatten()
         attention = torch.softmax(self.prior_weight * appeared, dim=0)
-        histogram = nn.functional.avg_pool2d(hue_histogram(frames[0], self.bins), FEATURE_STRIDE).flatten(1)
+        histogram = nn.functional.avg_pool2d(hue_histogram(frames[0], self.bins, self.saturation_floor), FEATURE_STRIDE).flatten(1)
         target = (histogram * attention).sum(dim=1)
         self._target = target / (target.norm() + 1e-6)
         # The demo itself, not its id(): a freed demo's id can be reused by the next one.
@@ -47,7 +48,7 @@ class HueHistogramMatch(GoalPredictor):
         if self._target is None:
             raise ValueError("hue-histogram needs a demonstration: call adapt() first")
         image = to_images(query.rgb, "cpu")
-        histogram = nn.functional.avg_pool2d(hue_histogram(image, self.bins), FEATURE_STRIDE)
+        histogram = nn.functional.avg_pool2d(hue_histogram(image, self.bins, self.saturation_floor), FEATURE_STRIDE)
         overlap = (histogram * self._target[:, None, None]).sum(dim=0)
         scores = nn.functional.adaptive_avg_pool2d(overlap[None, None], self.grid_size)[0, 0]
         height, width = query.rgb.shape[:2]

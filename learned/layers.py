@@ -77,15 +77,18 @@ def hue_saturation_value(images: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
     return hue, spread / (brightest + 1e-6), brightest
 
 
-def hue_histogram(images: torch.Tensor, bins: int) -> torch.Tensor:
-    """A soft histogram of hue per pixel: bin j holds s v exp(-d(h, j / bins)^2 / 2 sigma^2)
-    with d the distance on the hue circle and sigma half a bin. ... x 3 x H x W -> ... x bins x H x W."""
+def hue_histogram(images: torch.Tensor, bins: int, saturation_floor: float = 0.0) -> torch.Tensor:
+    """A soft histogram of hue per pixel: bin j holds w(s) v exp(-d(h, j / bins)^2 / 2 sigma^2)
+    with d the distance on the hue circle, sigma half a bin and w(s) = max(s - floor, 0) /
+    (1 - floor). The floor keeps pixel noise on grey surfaces (random hue, low saturation) out
+    of the histogram. ... x 3 x H x W -> ... x bins x H x W."""
     hue, saturation, value = hue_saturation_value(images)
     centres = torch.arange(bins, device=images.device, dtype=images.dtype) / bins
     distance = (hue.unsqueeze(-3) - centres[:, None, None]).abs()
     distance = torch.minimum(distance, 1 - distance)
     sigma = 0.5 / bins
-    return (saturation * value).unsqueeze(-3) * torch.exp(-0.5 * (distance / sigma) ** 2)
+    weight = (saturation - saturation_floor).clamp(min=0.0) / (1.0 - saturation_floor) * value
+    return weight.unsqueeze(-3) * torch.exp(-0.5 * (distance / sigma) ** 2)
 
 
 def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: int) -> torch.Tensor:

@@ -69,6 +69,9 @@ class MlmaConfig(MethodConfig):
     # Hue barely changes between the human and the robot camera, and a histogram pooled over a
     # region keeps the bin's hue apart from the table's instead of averaging them.
     hue_bins: int = 32
+    # Pixels below this saturation leave the hue histogram: on grey surfaces under pixel noise
+    # hue is random (docs/learning_notes.md: 0.4 chosen on the validation splits).
+    hue_saturation_floor: float = 0.4
 
     @property
     def fixed_kernel(self) -> bool:
@@ -141,7 +144,7 @@ class MlmaDaml(MetaModel):
     def colour_channels(self, images: torch.Tensor) -> torch.Tensor:
         if not self.config.hue_bins:
             return images
-        return torch.cat([images, hue_histogram(images, self.config.hue_bins)], dim=-3)
+        return torch.cat([images, hue_histogram(images, self.config.hue_bins, self.config.hue_saturation_floor)], dim=-3)
 
     def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""

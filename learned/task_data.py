@@ -148,21 +148,37 @@ def sample_meta_batch(data: TaskData, rng: np.random.Generator, batch: int, doma
 
 
 def enhance_images(batch: MetaBatch, rng: np.random.Generator) -> MetaBatch:
-    """The paper's training-time image enhancement: a random RGB colour transformation (gain
-    per channel, 0.85-1.15, and brightness, 0.8-1.2) and gaussian noise (sigma 0.02), drawn
-    apart for each support demo (shared by its frames) and each query, so that matching the
-    target cannot lean on exact colours. Hue is kept: it is the task."""
+    """The paper's training-time image enhancement (Sec. IV-A: Gaussian, salt-and-pepper and
+    random noise, random RGB colour transformation), at the levels of its Test Set 2, on the
+    support demos: each demo gets one of the four or stays clean, drawn uniformly, with one
+    colour transformation for all its frames and fresh noise per pixel. Queries stay clean,
+    as the robot camera's are at test time."""
+    support = batch.support.clone()
+    for index in range(support.shape[0]):
+        support[index] = _enhance_demo(support[index], rng)
+    return dataclasses.replace(batch, support=support)
 
-    def transform(images: torch.Tensor, leading: int) -> torch.Tensor:
-        shape = (leading,) + (1,) * (images.dim() - 4) + (3, 1, 1)
-        gains = rng.uniform(0.85, 1.15, (leading, 3)) * rng.uniform(0.8, 1.2, (leading, 1))
-        gains = torch.tensor(gains, dtype=images.dtype, device=images.device).reshape(shape)
-        noise = torch.from_numpy(rng.normal(0.0, 0.02, images.shape)).to(images)
-        return (images * gains + noise).clamp(0.0, 1.0)
 
-    support = transform(batch.support, batch.support.shape[0])
-    query = transform(batch.query, batch.query.shape[0])
-    return dataclasses.replace(batch, support=support, query=query)
+def _enhance_demo(frames: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+    """frames: T x 3 x H x W in [0, 1]."""
+    kind = rng.integers(5)
+    if kind == 0:
+        return frames
+    if kind == 1:
+        noise = rng.normal(0.0, rng.uniform(8.0, 25.0) / 255, frames.shape)
+    elif kind == 2:
+        half_width = rng.uniform(15.0, 40.0) / 255
+        noise = rng.uniform(-half_width, half_width, frames.shape)
+    elif kind == 3:
+        pixels = rng.uniform(size=(frames.shape[0], 1, *frames.shape[2:])) < rng.uniform(0.01, 0.05)
+        salt = torch.from_numpy(rng.uniform(size=pixels.shape) < 0.5).to(frames)
+        pixels = torch.from_numpy(pixels).to(frames.device)
+        return torch.where(pixels, salt.expand_as(frames), frames)
+    else:
+        gain = torch.tensor(rng.uniform(0.75, 1.25, 3), dtype=frames.dtype, device=frames.device)
+        offset = torch.tensor(rng.uniform(-25.0, 25.0, 3) / 255, dtype=frames.dtype, device=frames.device)
+        return (frames * gain[:, None, None] + offset[:, None, None]).clamp(0.0, 1.0)
+    return (frames + torch.from_numpy(noise).to(frames)).clamp(0.0, 1.0)
 
 
 def batch_from_pairs(data: TaskData, pairs: list[tuple[int, int]], domain: str, device) -> MetaBatch:

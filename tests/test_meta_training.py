@@ -10,7 +10,7 @@ from learned.cli_meta_eval import main as eval_main
 from learned.cli_meta_train import load_run, train_main
 from learned.maml import InnerLoopConfig
 from learned.mlma_daml import MlmaConfig, MlmaDaml
-from learned.task_data import MetaBatch
+from learned.task_data import MetaBatch, enhance_images
 from learned.train import meta_loss
 from stack.cli_make_demos import main as make_demos
 
@@ -124,3 +124,17 @@ def test_validation_keeps_the_best_checkpoint(tiny_train, tmp_path):
     best = json.loads((tmp_path / "run/best/config.json").read_text())
     assert set(best["validation"]) == {"F", "C"} and best["step"] in (2, 4)
     assert eval_main(["--checkpoint", str(tmp_path / "run/best"), "--data", str(tiny_train)]) == 0
+
+
+def test_image_enhancement_corrupts_support_demos_only_and_is_seeded():
+    generator = torch.Generator().manual_seed(0)
+    batch = MetaBatch(support=torch.rand(40, 3, 3, 16, 16, generator=generator), query=torch.rand(40, 3, 16, 16),
+                      place_W=torch.zeros(40, 3), cell_index=torch.zeros(40, dtype=torch.long))
+    first = enhance_images(batch, np.random.default_rng(7))
+    again = enhance_images(batch, np.random.default_rng(7))
+    assert torch.equal(first.support, again.support)
+    assert torch.equal(first.query, batch.query)
+    assert first.support.min() >= 0 and first.support.max() <= 1
+    changed = (first.support - batch.support).abs().flatten(1).amax(1) > 0
+    # One of five draws leaves a demo clean; the other four corrupt it.
+    assert 0 < int((~changed).sum()) < 20

@@ -48,6 +48,18 @@ def test_hue_histogram_peaks_at_the_hue_on_the_circle_and_ignores_grey():
     assert histogram[:, 1, 0].max() < 1e-3
 
 
+def test_saturation_floor_keeps_noise_on_grey_out_of_the_hue_histogram():
+    generator = torch.Generator().manual_seed(0)
+    grey = (0.5 + 0.08 * torch.randn(3, 16, 16, generator=generator)).clamp(0, 1)  # about sigma 20 / 255
+    grey[:, 0, 0] = torch.tensor(colorsys.hsv_to_rgb(0.6, 0.8, 0.8))
+    plain, floored = hue_histogram(grey, 32), hue_histogram(grey, 32, saturation_floor=0.4)
+    assert plain[:, 1:, :].sum() > 5.0  # the noise alone spreads mass over the hue bins
+    assert floored[:, 1:, :].sum() < 0.05 * plain[:, 1:, :].sum()
+    # A saturated pixel keeps its bin, scaled by (s - floor) / (1 - floor).
+    assert int(floored[:, 0, 0].argmax()) == int(plain[:, 0, 0].argmax()) == 19
+    assert torch.isclose(floored[:, 0, 0].max(), plain[:, 0, 0].max() * (0.8 - 0.4) / 0.6 / 0.8, rtol=1e-3)
+
+
 def test_one_inner_step_carries_the_demonstrated_bins_hue_to_the_query():
     torch.manual_seed(0)
     model = MlmaDaml(MlmaConfig(method="mlma-daml++", resolution=R, channels=8))
