@@ -12,6 +12,13 @@ from learned.dataset import open_dataset
 from learned.evaluation import evaluation_pairs
 from learned.meta_method import SupportLabels
 from perception.calibration import CameraCalibration
+from perception.corruption_levels import (
+    GAUSSIAN_SIGMA,
+    RGB_GAIN,
+    RGB_OFFSET,
+    SALT_AND_PEPPER_FRACTION,
+    UNIFORM_HALF_WIDTH,
+)
 from perception.grid import cell_index, world_to_cell
 
 
@@ -160,22 +167,22 @@ def enhance_images(batch: MetaBatch, rng: np.random.Generator) -> MetaBatch:
 
 
 def _enhance_demo(frames: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
-    """frames: T x 3 x H x W in [0, 1]; the levels are perception.augment's, over 255."""
+    """frames: T x 3 x H x W in [0, 1]; the levels are Test Set 2's, over 255."""
     kind = rng.integers(5)
     if kind == 0:
         return frames
     if kind == 3:  # salt and pepper: black or white pixels
-        pixels = torch.from_numpy(rng.uniform(size=(frames.shape[0], 1, *frames.shape[2:])) < rng.uniform(0.01, 0.05))
+        pixels = torch.from_numpy(rng.uniform(size=(frames.shape[0], 1, *frames.shape[2:])) < rng.uniform(*SALT_AND_PEPPER_FRACTION))
         salt = torch.from_numpy(rng.uniform(size=pixels.shape) < 0.5).to(frames)
         return torch.where(pixels.to(frames.device), salt.expand_as(frames), frames)
     if kind == 4:  # an RGB colour cast: gain and offset per channel
         gain, offset = (torch.tensor(values, dtype=frames.dtype, device=frames.device)[:, None, None]
-                        for values in (rng.uniform(0.75, 1.25, 3), rng.uniform(-25.0, 25.0, 3) / 255))
+                        for values in (rng.uniform(*RGB_GAIN, 3), rng.uniform(*RGB_OFFSET, 3) / 255))
         return (frames * gain + offset).clamp(0.0, 1.0)
     if kind == 1:
-        noise = rng.normal(0.0, rng.uniform(8.0, 25.0) / 255, frames.shape)
+        noise = rng.normal(0.0, rng.uniform(*GAUSSIAN_SIGMA) / 255, frames.shape)
     else:
-        half_width = rng.uniform(15.0, 40.0) / 255
+        half_width = rng.uniform(*UNIFORM_HALF_WIDTH) / 255
         noise = rng.uniform(-half_width, half_width, frames.shape)
     return (frames + torch.from_numpy(noise).to(frames)).clamp(0.0, 1.0)
 

@@ -6,6 +6,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from perception.corruption_levels import (
+    GAUSSIAN_SIGMA,
+    RGB_GAIN,
+    RGB_OFFSET,
+    SALT_AND_PEPPER_FRACTION,
+    UNIFORM_HALF_WIDTH,
+)
+
 AUGMENTATIONS = (
     "gaussian_noise",
     "salt_and_pepper",
@@ -17,17 +25,17 @@ AUGMENTATIONS = (
 
 
 def gaussian_noise(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    sigma = rng.uniform(8.0, 25.0)
+    sigma = rng.uniform(*GAUSSIAN_SIGMA)
     return _to_uint8(frames.astype(np.float32) + rng.normal(0.0, sigma, frames.shape))
 
 
 def uniform_noise(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    half_width = rng.uniform(15.0, 40.0)
+    half_width = rng.uniform(*UNIFORM_HALF_WIDTH)
     return _to_uint8(frames.astype(np.float32) + rng.uniform(-half_width, half_width, frames.shape))
 
 
 def salt_and_pepper(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    amount = rng.uniform(0.01, 0.05)
+    amount = rng.uniform(*SALT_AND_PEPPER_FRACTION)
     out = frames.copy()
     mask = rng.uniform(size=frames.shape[:-1]) < amount
     out[mask] = np.where(rng.uniform(size=(int(mask.sum()), 1)) < 0.5, 0, 255).astype(np.uint8)
@@ -36,8 +44,8 @@ def salt_and_pepper(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def rgb_transform(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """A random colour cast: per-channel gain and offset, the same for every frame."""
-    gain = rng.uniform(0.75, 1.25, 3)
-    offset = rng.uniform(-25.0, 25.0, 3)
+    gain = rng.uniform(*RGB_GAIN, 3)
+    offset = rng.uniform(*RGB_OFFSET, 3)
     return _to_uint8(frames.astype(np.float32) * gain + offset)
 
 
