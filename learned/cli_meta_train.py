@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--inner-steps", type=int, default=1)
-    parser.add_argument("--inner-lr", type=float, help="inner step size (default: 10 for MLMA, 0.005 otherwise)")
+    parser.add_argument("--inner-lr", type=float, help="inner step size (default: 50 for MLMA, 0.005 otherwise)")
     parser.add_argument("--first-order", action="store_true")
     parser.add_argument("--enhance-images", action="store_true",
                         help="the paper's image enhancement on support demos: noise or an RGB transformation at Test Set 2's levels")
