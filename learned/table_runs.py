@@ -58,9 +58,10 @@ ABLATION_ROWS = (
 )
 TABLE_ROWS = MAIN_ROWS + ABLATION_ROWS
 
-# The CPU table config: 64 px, 32 channels, batch 8, a few minutes a run on one core, so that
-# two runs share the 2 cores and the tables' runs fit in hours, not days.
-CPU_TABLE_CONFIG = ("--iterations", "300", "--batch", "8", "--save-every", "100", "--channels", "32")
+# The CPU table config: 64 px, 32 channels, batch 8, about 8 minutes a run on one core, so that
+# two runs share the 2 cores and the tables' runs fit in hours, not days. 1000 iterations:
+# MLMA-DAML++'s validation levels there (docs/configs.md, section 1).
+CPU_TABLE_CONFIG = ("--iterations", "1000", "--batch", "8", "--save-every", "100", "--channels", "32")
 
 
 # test2 holds 20 corrupted copies of each of test1's 160 demos; every 4th pair keeps all tasks
