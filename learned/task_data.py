@@ -154,32 +154,44 @@ def sample_meta_batch(data: TaskData, rng: np.random.Generator, batch: int, doma
     return batch_from_pairs(data, list(zip(support_ids, query_ids)), domain, device)
 
 
-def enhance_images(batch: MetaBatch, rng: np.random.Generator) -> MetaBatch:
+# The paper's enhancements (Sec. IV-A), at the levels of Test Set 2.
+ENHANCEMENTS = ("gaussian_noise", "uniform_noise", "salt_and_pepper", "rgb_transform")
+
+
+def check_enhancements(fraction: float, kinds: tuple[str, ...]) -> None:
+    unknown = sorted(set(kinds) - set(ENHANCEMENTS))
+    if unknown or not kinds:
+        raise ValueError(f"unknown enhancement(s) {unknown or list(kinds)}; known: {', '.join(ENHANCEMENTS)}")
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"the enhanced fraction must lie in [0, 1], got {fraction}")
+
+
+def enhance_images(batch: MetaBatch, rng: np.random.Generator, fraction: float = 0.8,
+                   kinds: tuple[str, ...] = ENHANCEMENTS) -> MetaBatch:
     """The paper's training-time image enhancement (Sec. IV-A: Gaussian, salt-and-pepper and
     random noise, random RGB colour transformation), at the levels of its Test Set 2, on the
-    support demos: each demo gets one of the four or stays clean, drawn uniformly, with one
-    colour transformation for all its frames and fresh noise per pixel. Queries stay clean,
-    as the robot camera's are at test time."""
+    support demos: each demo is corrupted with probability `fraction`, by one of `kinds` drawn
+    uniformly, with one colour transformation for all its frames and fresh noise per pixel.
+    Queries stay clean, as the robot camera's are at test time."""
+    check_enhancements(fraction, kinds)
     support = batch.support.clone()
     for index in range(support.shape[0]):
-        support[index] = _enhance_demo(support[index], rng)
+        if rng.uniform() < fraction:
+            support[index] = _enhance_demo(support[index], kinds[rng.integers(len(kinds))], rng)
     return dataclasses.replace(batch, support=support)
 
 
-def _enhance_demo(frames: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
+def _enhance_demo(frames: torch.Tensor, kind: str, rng: np.random.Generator) -> torch.Tensor:
     """frames: T x 3 x H x W in [0, 1]; the levels are Test Set 2's, over 255."""
-    kind = rng.integers(5)
-    if kind == 0:
-        return frames
-    if kind == 3:  # salt and pepper: black or white pixels
+    if kind == "salt_and_pepper":  # black or white pixels
         pixels = torch.from_numpy(rng.uniform(size=(frames.shape[0], 1, *frames.shape[2:])) < rng.uniform(*SALT_AND_PEPPER_FRACTION))
         salt = torch.from_numpy(rng.uniform(size=pixels.shape) < 0.5).to(frames)
         return torch.where(pixels.to(frames.device), salt.expand_as(frames), frames)
-    if kind == 4:  # an RGB colour cast: gain and offset per channel
+    if kind == "rgb_transform":  # gain and offset per channel
         gain, offset = (torch.tensor(values, dtype=frames.dtype, device=frames.device)[:, None, None]
                         for values in (rng.uniform(*RGB_GAIN, 3), rng.uniform(*RGB_OFFSET, 3) / 255))
         return (frames * gain + offset).clamp(0.0, 1.0)
-    if kind == 1:
+    if kind == "gaussian_noise":
         noise = rng.normal(0.0, rng.uniform(*GAUSSIAN_SIGMA) / 255, frames.shape)
     else:
         half_width = rng.uniform(*UNIFORM_HALF_WIDTH) / 255

@@ -11,7 +11,7 @@ import torch
 from learned.evaluation import SUCCESS_RADIUS
 from learned.maml import InnerLoopConfig, adapt, call, module_params
 from learned.meta_method import MetaModel, SupportLabels, outer_loss
-from learned.task_data import MetaBatch, TaskData, batch_from_pairs
+from learned.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs
 from perception.calibration import CameraCalibration
 from perception.grid import cell_to_world, index_to_cell
 
@@ -26,6 +26,8 @@ class TrainConfig:
     seed: int = 0
     support_domain: str = "human"  # MIL trains on robot demos
     enhance_images: bool = False  # the paper's training-time image enhancement (task_data)
+    enhance_fraction: float = 0.8  # of the support demos, when enhance_images
+    enhance_kinds: tuple[str, ...] = ENHANCEMENTS
     save_every: int = 250
     validation_pairs: int = 64
     inner: InnerLoopConfig = dataclasses.field(

@@ -138,3 +138,20 @@ def test_image_enhancement_corrupts_support_demos_only_and_is_seeded():
     changed = (first.support - batch.support).abs().flatten(1).amax(1) > 0
     # One of five draws leaves a demo clean; the other four corrupt it.
     assert 0 < int((~changed).sum()) < 20
+
+
+def test_image_enhancement_fraction_and_kinds():
+    generator = torch.Generator().manual_seed(1)
+    # Mid-range values, so that no colour cast clips and each stays an exact affine map.
+    batch = MetaBatch(support=0.3 + 0.4 * torch.rand(30, 3, 3, 8, 8, generator=generator), query=torch.rand(30, 3, 8, 8),
+                      place_W=torch.zeros(30, 3), cell_index=torch.zeros(30, dtype=torch.long))
+    untouched = enhance_images(batch, np.random.default_rng(0), fraction=0.0)
+    assert torch.equal(untouched.support, batch.support)
+    cast = enhance_images(batch, np.random.default_rng(0), fraction=1.0, kinds=("rgb_transform",))
+    before, after = batch.support.movedim(2, 1).flatten(2), cast.support.movedim(2, 1).flatten(2)  # 30 x 3 x pixels
+    gain = (after[..., 1] - after[..., 0]) / (before[..., 1] - before[..., 0])
+    offset = after[..., 0] - gain * before[..., 0]
+    assert torch.allclose(after, gain[..., None] * before + offset[..., None], atol=1e-4)
+    assert ((gain - 1).abs() > 1e-3).any(dim=1).all()
+    with pytest.raises(ValueError, match="unknown enhancement"):
+        enhance_images(batch, np.random.default_rng(0), kinds=("blur",))
