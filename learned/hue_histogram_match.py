@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from learned.goal_predictor import Demonstration, GoalPrediction, GoalPredictor, GoalQuery, register_goal_predictor
-from learned.layers import colour_appeared, hue_histogram
+from learned.layers import colour_appeared, demo_noise_sigma, descriptor_frame, hue_histogram
 from learned.mlma_daml import FEATURE_STRIDE, MlmaConfig
 from learned.task_data import to_images
 from learned.train import grid_goal
@@ -33,9 +33,11 @@ class HueHistogramMatch(GoalPredictor):
     @torch.no_grad()
     def adapt(self, demonstration: Demonstration) -> None:
         frames = to_images(demonstration.frames, "cpu")
-        appeared = colour_appeared(frames[0], frames[-1], MlmaConfig.object_hue, FEATURE_STRIDE).flatten()
+        noise = demo_noise_sigma(frames[0], frames[-1])
+        appeared = colour_appeared(frames[0], frames[-1], MlmaConfig.object_hue, FEATURE_STRIDE, noise).flatten()
         attention = torch.softmax(self.prior_weight * appeared, dim=0)
-        histogram = nn.functional.avg_pool2d(hue_histogram(frames[0], self.bins, self.saturation_floor), FEATURE_STRIDE).flatten(1)
+        first = descriptor_frame(frames[0], noise)
+        histogram = nn.functional.avg_pool2d(hue_histogram(first, self.bins, self.saturation_floor), FEATURE_STRIDE).flatten(1)
         target = (histogram * attention).sum(dim=1)
         self._target = target / (target.norm() + 1e-6)
         # The demo itself, not its id(): a freed demo's id can be reused by the next one.

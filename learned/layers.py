@@ -91,14 +91,68 @@ def hue_histogram(images: torch.Tensor, bins: int, saturation_floor: float = 0.0
     return weight.unsqueeze(-3) * torch.exp(-0.5 * (distance / sigma) ** 2)
 
 
-def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: int) -> torch.Tensor:
+# A demo whose estimated pixel noise is below this (in [0, 1] units, 2 of 255) is clean:
+# rendered frames agree exactly wherever nothing moved, so its estimate is 0.
+CLEAN_DEMO_NOISE = 2.0 / 255
+
+
+def demo_noise_sigma(first: torch.Tensor, last: torch.Tensor) -> float:
+    """A demo's pixel noise per channel, from two of its frames (3 x H x W): their noise is
+    independent and most pixels do not move between them, so the median absolute difference
+    over 0.6745 sqrt 2 estimates it. 0 for a clean, rendered demo."""
+    return float((last - first).abs().median()) / (0.6745 * 2**0.5)
+
+
+def median_filter(image: torch.Tensor, size: int = 3) -> torch.Tensor:
+    """Per-channel median over size x size neighbourhoods: C x H x W -> C x H x W."""
+    padded = nn.functional.pad(image[None], (size // 2,) * 4, mode="replicate")[0]
+    patches = padded.unfold(1, size, 1).unfold(2, size, 1)
+    return patches.reshape(*patches.shape[:3], -1).median(-1).values
+
+
+def bilateral_filter(image: torch.Tensor, sigma_range: float, sigma_space: float = 1.5, radius: int = 2) -> torch.Tensor:
+    """Edge-preserving smoothing: each pixel becomes the mean of its neighbours weighted by
+    distance and by colour likeness, so a bin's pixels average with each other and not with
+    the table around it. C x H x W -> C x H x W."""
+    height, width = image.shape[-2:]
+    padded = nn.functional.pad(image[None], (radius,) * 4, mode="replicate")[0]
+    total, weights = torch.zeros_like(image), image.new_zeros(1, height, width)
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            neighbour = padded[:, radius + dy : radius + dy + height, radius + dx : radius + dx + width]
+            likeness = ((neighbour - image) ** 2).sum(0, keepdim=True) / (2 * sigma_range**2)
+            weight = torch.exp(-likeness - (dy * dy + dx * dx) / (2 * sigma_space**2))
+            total, weights = total + weight * neighbour, weights + weight
+    return total / weights
+
+
+def descriptor_frame(first: torch.Tensor, noise_sigma: float) -> torch.Tensor:
+    """The first frame as the target's descriptor is read from it: unchanged when the demo is
+    clean, else bilateral-filtered with a colour scale of 3 noise sigmas over the 3 channels.
+    The descriptor pools only a cell or two of a shaded bin floor, where pixel noise scrambles
+    the hue (docs/learning_notes.md, session 7)."""
+    if noise_sigma <= CLEAN_DEMO_NOISE:
+        return first
+    return bilateral_filter(first, 3.0 * noise_sigma * 3**0.5)
+
+
+def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: int, noise_sigma: float = 0.0) -> torch.Tensor:
     """Cells (max-pooled by `pool`) where a saturated colour of `hue` is in the last frame and
-    was not in the first: where the demonstrated object came to rest. 3 x H x W -> H/p x W/p."""
+    was not in the first: where the demonstrated object came to rest. On a noisy demo
+    (`noise_sigma` above CLEAN_DEMO_NOISE) a pixel counts only if it also differs from the
+    median-filtered first frame by more than 4 noise sigmas: noise alone seldom moves a pixel
+    that far, and the object is not in the first frame, so the filter loses nothing of it.
+    3 x H x W -> H/p x W/p."""
 
     def of_hue(image):
         h, s, v = hue_saturation_value(image)
         distance = torch.minimum((h - hue).abs(), 1 - (h - hue).abs())
-        mask = ((distance < 0.04) & (s > 0.5) & (v > 0.35)).to(image.dtype)
+        return ((distance < 0.04) & (s > 0.5) & (v > 0.35)).to(image.dtype)
+
+    def pooled(mask):
         return nn.functional.max_pool2d(mask[None, None], pool)[0, 0]
 
-    return of_hue(last) * (1 - of_hue(first))
+    arrived = of_hue(last)
+    if noise_sigma > CLEAN_DEMO_NOISE:
+        arrived = arrived * ((last - median_filter(first)).norm(dim=0) > 4.0 * noise_sigma).to(last.dtype)
+    return pooled(arrived) * (1 - pooled(of_hue(first)))

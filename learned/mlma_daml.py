@@ -20,6 +20,8 @@ docs/learning_notes.md:
   and p_k a target prototype. W_k has two blocks. Its block on h_k reaches the conv and RGB
   channels: a demo-dependent shift of where their prototype lands. Its block on d_k - p_k is
   diagonal.
+- A noisy demo (its pixel noise measured from the demo itself) is read with a stricter prior
+  and a denoised first frame for the colour channels; a clean one as it is.
 - The inner loop adapts only the prototypes p_k: one step moves each towards d_k, so phi
   holds the demonstrated bin's appearance.
 - The adapted F_k of a query are F_k's conv and RGB channels, their squared discrepancy
@@ -40,6 +42,8 @@ from learned.layers import (
     TemporalAdaptation,
     add_coordinates,
     colour_appeared,
+    demo_noise_sigma,
+    descriptor_frame,
     hue_histogram,
     spatial_soft_argmax,
 )
@@ -72,6 +76,11 @@ class MlmaConfig(MethodConfig):
     # Pixels below this saturation leave the hue histogram: on grey surfaces under pixel noise
     # hue is random (docs/learning_notes.md: 0.4 chosen on the validation splits).
     hue_saturation_floor: float = 0.4
+    # Read a noisy demo (pixel noise measured in the demo itself) with the prior's noise test
+    # and a denoised descriptor frame (layers.colour_appeared, layers.descriptor_frame); a
+    # clean demo is read as before either way. It has no weights, so a trained model takes it
+    # without retraining.
+    noise_aware_demos: bool = True
 
     @property
     def fixed_kernel(self) -> bool:
@@ -135,10 +144,11 @@ class MlmaDaml(MetaModel):
     def adapted_parameter_names(self) -> tuple[str, ...]:
         return tuple(f"prototypes.{k}" for k in range(len(self.prototypes)))
 
-    def head_features(self, images: torch.Tensor) -> list[torch.Tensor]:
-        """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4."""
+    def head_features(self, images: torch.Tensor, colour_images: torch.Tensor | None = None) -> list[torch.Tensor]:
+        """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4; the colour channels
+        from `colour_images` when given (a noisy demo's denoised frames)."""
         shallow = self.trunk(add_coordinates(images))
-        colour = nn.functional.avg_pool2d(self.colour_channels(images), FEATURE_STRIDE)
+        colour = nn.functional.avg_pool2d(self.colour_channels(images if colour_images is None else colour_images), FEATURE_STRIDE)
         return [torch.cat([head(shallow), colour], dim=1) for head in self.heads]
 
     def colour_channels(self, images: torch.Tensor) -> torch.Tensor:
@@ -149,8 +159,10 @@ class MlmaDaml(MetaModel):
     def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""
         total = demo.new_zeros(())
-        appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE).flatten()
-        for k, features in enumerate(self.head_features(demo)):
+        noise = demo_noise_sigma(demo[0], demo[-1]) if self.config.noise_aware_demos else 0.0
+        appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE, noise).flatten()
+        colour_frames = torch.cat([descriptor_frame(demo[0], noise)[None], demo[1:]])
+        for k, features in enumerate(self.head_features(demo, colour_frames)):
             change = features[-1] - features[0]
             # A prior on top of the learned attention: where the object came to rest.
             logits = self.change_attention[k](change[None]).flatten() + self.change_prior * appeared

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor
-from learned.layers import hue_histogram
+from learned.layers import bilateral_filter, colour_appeared, demo_noise_sigma, descriptor_frame, hue_histogram
 from learned.maml import InnerLoopConfig
 from learned.mlma_daml import MlmaConfig, MlmaDaml
 from learned.train import adapt_to_demo
@@ -105,3 +105,49 @@ def test_hue_histogram_baseline_picks_the_demonstrated_hue_and_readapts_to_each_
     assert first[0] > 0.5 and first[1] < 0.0  # the image's bottom right: +x, -y in the world
     np.testing.assert_allclose(second, goal_for(OTHER_HUE, TARGET_HUE, make_goal_predictor("hue-histogram")))
     assert np.linalg.norm(first[:2] - second[:2]) > 0.2
+
+
+def _noisy(frames: torch.Tensor, sigma: float, seed: int = 0) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(seed)
+    return (frames + sigma * torch.randn(frames.shape, generator=generator)).clamp(0, 1)
+
+
+def _yellowish_table_demo() -> torch.Tensor:
+    """A table of a yellowish grey (where pixel noise passes the object's hue test), the target
+    bin, and in the last frame a 2 x 2 px object in it: the 64 px human demos' hard case."""
+    frames = torch.stack([_scene(False), _scene(False), _scene(False)])
+    frames[:] = torch.tensor(colorsys.hsv_to_rgb(OBJECT_HUE, 0.3, 0.75))[:, None, None]
+    for frame in frames:
+        _paint(frame, TARGET_HUE, slice(8, 24), slice(8, 24))
+    _paint(frames[-1], OBJECT_HUE, slice(14, 16), slice(14, 16))
+    return frames
+
+
+def test_demo_noise_is_measured_from_the_demo_and_is_zero_when_clean():
+    clean = _yellowish_table_demo()
+    assert demo_noise_sigma(clean[0], clean[-1]) == 0.0
+    noisy = _noisy(clean, 20 / 255)
+    assert abs(demo_noise_sigma(noisy[0], noisy[-1]) * 255 - 20) < 2
+    # A clean demo is read exactly as before.
+    assert torch.equal(descriptor_frame(clean[0], 0.0), clean[0])
+    assert torch.equal(colour_appeared(clean[0], clean[-1], OBJECT_HUE, 4, 0.0), colour_appeared(clean[0], clean[-1], OBJECT_HUE, 4))
+
+
+def test_the_noise_aware_prior_finds_the_object_where_the_plain_one_also_marks_noise():
+    noisy = _noisy(_yellowish_table_demo(), 25 / 255)
+    sigma = demo_noise_sigma(noisy[0], noisy[-1])
+    plain = colour_appeared(noisy[0], noisy[-1], OBJECT_HUE, 4)
+    aware = colour_appeared(noisy[0], noisy[-1], OBJECT_HUE, 4, sigma)
+    assert plain[3, 3] == 1 and aware[3, 3] == 1  # the object's cell (pixels 14-15)
+    assert plain.sum() >= 5  # pixel noise on the yellowish table passes the hue test
+    assert aware.sum() <= 2
+
+
+def test_the_bilateral_filter_averages_noise_within_a_region_but_not_across_its_edge():
+    image = torch.full((3, 16, 16), 0.3)
+    image[:, :, 8:] = 0.8
+    noisy = _noisy(image, 0.05)
+    smoothed = bilateral_filter(noisy, sigma_range=3 * 0.05 * 3**0.5)
+    assert (smoothed - image).std() < 0.6 * (noisy - image).std()
+    # The columns next to the edge keep their side's level: no blur across it.
+    assert (smoothed[:, :, 7] - 0.3).abs().mean() < 0.03 and (smoothed[:, :, 8] - 0.8).abs().mean() < 0.03
