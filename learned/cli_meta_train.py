@@ -34,7 +34,7 @@ from learned.meta_method import (
     method_entry,
     method_names,
 )
-from learned.task_data import ENHANCEMENTS, TaskData, check_enhancements, enhance_images, sample_meta_batch
+from learned.task_data import ENHANCEMENTS, TaskData, enhance_images, sample_meta_batch
 from learned.train import TrainConfig, evaluate_pairs, meta_loss, pick_device
 
 # The MLMA methods adapt only their target prototypes, whose inner gradient is divided by the
@@ -87,13 +87,11 @@ def configs_from_args(args, data: TaskData) -> tuple[dict, TrainConfig]:
     inner_lr = args.inner_lr
     if inner_lr is None:
         inner_lr = DEFAULT_INNER_LR["mlma" if args.method.startswith("mlma") else "other"]
-    kinds = tuple(args.enhance_kinds.split(","))
-    check_enhancements(args.enhance_fraction, kinds)
     train_config = TrainConfig(
         iterations=args.iterations or TrainConfig.iterations, batch=args.batch, outer_lr=args.lr, seed=args.seed,
         support_domain=method_entry(args.method).model_type.training_domain, save_every=args.save_every,
         validation_pairs=args.validation_pairs, enhance_images=args.enhance_images,
-        enhance_fraction=args.enhance_fraction, enhance_kinds=kinds,
+        enhance_fraction=args.enhance_fraction, enhance_kinds=args.enhance_kinds.split(","),
         inner=InnerLoopConfig(steps=args.inner_steps, step_size=inner_lr, first_order=args.first_order),
     )
     return fields, train_config
@@ -199,7 +197,7 @@ def _train(args) -> int:
     while step < train_config.iterations:
         batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
         if train_config.enhance_images:
-            batch = enhance_images(batch, rng, train_config.enhance_fraction, tuple(train_config.enhance_kinds))
+            batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
         loss = meta_loss(model, batch, train_config.inner, model_config.cl_loss)
         optimizer.zero_grad()
         loss.backward()

@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from learned.goal_predictor import Demonstration, GoalPrediction, GoalPredictor, GoalQuery, register_goal_predictor
-from learned.layers import colour_appeared, demo_noise_sigma, descriptor_frame, hue_histogram
+from learned.layers import colour_appeared, demo_noise_sigma, descriptor_frames, hue_histogram
 from learned.mlma_daml import FEATURE_STRIDE, MlmaConfig
 from learned.task_data import to_images
 from learned.train import grid_goal
@@ -36,7 +36,7 @@ class HueHistogramMatch(GoalPredictor):
         noise = demo_noise_sigma(frames[0], frames[-1])
         appeared = colour_appeared(frames[0], frames[-1], MlmaConfig.object_hue, FEATURE_STRIDE, noise).flatten()
         attention = torch.softmax(self.prior_weight * appeared, dim=0)
-        first = descriptor_frame(frames[0], noise)
+        first = descriptor_frames(frames, noise)[0]
         histogram = nn.functional.avg_pool2d(hue_histogram(first, self.bins, self.saturation_floor), FEATURE_STRIDE).flatten(1)
         target = (histogram * attention).sum(dim=1)
         self._target = target / (target.norm() + 1e-6)

@@ -126,14 +126,15 @@ def bilateral_filter(image: torch.Tensor, sigma_range: float, sigma_space: float
     return total / weights
 
 
-def descriptor_frame(first: torch.Tensor, noise_sigma: float) -> torch.Tensor:
-    """The first frame as the target's descriptor is read from it: unchanged when the demo is
-    clean, else bilateral-filtered with a colour scale of 3 noise sigmas over the 3 channels.
-    The descriptor pools only a cell or two of a shaded bin floor, where pixel noise scrambles
-    the hue (docs/learning_notes.md, session 7)."""
+def descriptor_frames(frames: torch.Tensor, noise_sigma: float) -> torch.Tensor:
+    """A demo's frames (T x 3 x H x W) as their colour is read: the same tensor when the demo
+    is clean, else a copy whose first frame, the one the target's descriptor is pooled from,
+    is bilateral-filtered with a colour scale of 3 noise sigmas over the 3 channels. The
+    descriptor pools only a cell or two of a shaded bin floor, where pixel noise scrambles the
+    hue (docs/learning_notes.md, session 7)."""
     if noise_sigma <= CLEAN_DEMO_NOISE:
-        return first
-    return bilateral_filter(first, 3.0 * noise_sigma * 3**0.5)
+        return frames
+    return torch.cat([bilateral_filter(frames[0], 3.0 * noise_sigma * 3**0.5)[None], frames[1:]])
 
 
 def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: int, noise_sigma: float = 0.0) -> torch.Tensor:

@@ -43,7 +43,7 @@ from learned.layers import (
     add_coordinates,
     colour_appeared,
     demo_noise_sigma,
-    descriptor_frame,
+    descriptor_frames,
     hue_histogram,
     spatial_soft_argmax,
 )
@@ -77,7 +77,7 @@ class MlmaConfig(MethodConfig):
     # hue is random (docs/learning_notes.md: 0.4 chosen on the validation splits).
     hue_saturation_floor: float = 0.4
     # Read a noisy demo (pixel noise measured in the demo itself) with the prior's noise test
-    # and a denoised descriptor frame (layers.colour_appeared, layers.descriptor_frame); a
+    # and a denoised descriptor frame (layers.colour_appeared, layers.descriptor_frames); a
     # clean demo is read as before either way. It has no weights, so a trained model takes it
     # without retraining.
     noise_aware_demos: bool = True
@@ -161,8 +161,7 @@ class MlmaDaml(MetaModel):
         total = demo.new_zeros(())
         noise = demo_noise_sigma(demo[0], demo[-1]) if self.config.noise_aware_demos else 0.0
         appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE, noise).flatten()
-        colour_frames = torch.cat([descriptor_frame(demo[0], noise)[None], demo[1:]])
-        for k, features in enumerate(self.head_features(demo, colour_frames)):
+        for k, features in enumerate(self.head_features(demo, descriptor_frames(demo, noise))):
             change = features[-1] - features[0]
             # A prior on top of the learned attention: where the object came to rest.
             logits = self.change_attention[k](change[None]).flatten() + self.change_prior * appeared

@@ -11,7 +11,7 @@ import torch
 from learned.evaluation import SUCCESS_RADIUS
 from learned.maml import InnerLoopConfig, adapt, call, module_params
 from learned.meta_method import MetaModel, SupportLabels, outer_loss
-from learned.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs
+from learned.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs, check_enhancements
 from perception.calibration import CameraCalibration
 from perception.grid import cell_to_world, index_to_cell
 
@@ -33,6 +33,11 @@ class TrainConfig:
     inner: InnerLoopConfig = dataclasses.field(
         default_factory=lambda: InnerLoopConfig(steps=1, step_size=1.0, grad_clip=30.0)
     )
+
+    def __post_init__(self):
+        # config.json stores the kinds as a list; one check serves the CLI and a loaded run.
+        self.enhance_kinds = tuple(self.enhance_kinds)
+        check_enhancements(self.enhance_fraction, self.enhance_kinds)
 
 
 def pick_device(name: str) -> torch.device:

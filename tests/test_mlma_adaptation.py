@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor
-from learned.layers import bilateral_filter, colour_appeared, demo_noise_sigma, descriptor_frame, hue_histogram
+from learned.layers import bilateral_filter, colour_appeared, demo_noise_sigma, descriptor_frames, hue_histogram
 from learned.maml import InnerLoopConfig
 from learned.mlma_daml import MlmaConfig, MlmaDaml
 from learned.train import adapt_to_demo
@@ -115,7 +115,7 @@ def _noisy(frames: torch.Tensor, sigma: float, seed: int = 0) -> torch.Tensor:
 def _yellowish_table_demo() -> torch.Tensor:
     """A table of a yellowish grey (where pixel noise passes the object's hue test), the target
     bin, and in the last frame a 2 x 2 px object in it: the 64 px human demos' hard case."""
-    frames = torch.stack([_scene(False), _scene(False), _scene(False)])
+    frames = torch.empty(3, 3, R, R)
     frames[:] = torch.tensor(colorsys.hsv_to_rgb(OBJECT_HUE, 0.3, 0.75))[:, None, None]
     for frame in frames:
         _paint(frame, TARGET_HUE, slice(8, 24), slice(8, 24))
@@ -129,7 +129,7 @@ def test_demo_noise_is_measured_from_the_demo_and_is_zero_when_clean():
     noisy = _noisy(clean, 20 / 255)
     assert abs(demo_noise_sigma(noisy[0], noisy[-1]) * 255 - 20) < 2
     # A clean demo is read exactly as before.
-    assert torch.equal(descriptor_frame(clean[0], 0.0), clean[0])
+    assert descriptor_frames(clean, 0.0) is clean
     assert torch.equal(colour_appeared(clean[0], clean[-1], OBJECT_HUE, 4, 0.0), colour_appeared(clean[0], clean[-1], OBJECT_HUE, 4))
 
 
