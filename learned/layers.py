@@ -128,13 +128,19 @@ def bilateral_filter(image: torch.Tensor, sigma_range: float, sigma_space: float
 
 def descriptor_frames(frames: torch.Tensor, noise_sigma: float) -> torch.Tensor:
     """A demo's frames (T x 3 x H x W) as their colour is read: the same tensor when the demo
-    is clean, else a copy whose first frame, the one the target's descriptor is pooled from,
-    is bilateral-filtered with a colour scale of 3 noise sigmas over the 3 channels. The
-    descriptor pools only a cell or two of a shaded bin floor, where pixel noise scrambles the
-    hue (docs/learning_notes.md, session 7)."""
+    is clean, else a copy whose first frame, the one the target's descriptor is pooled from, is
+    denoised. The descriptor pools only a cell or two of a shaded bin floor, where pixel noise
+    scrambles the hue (docs/learning_notes.md, session 7). First, each pixel is averaged over
+    the frames that agree with the first within 3 noise sigmas (over the 3 channels): those saw
+    the same surface, and the noise of their mean falls with the square root of their count.
+    Then a bilateral filter with a colour scale of 3 of the remaining sigmas (session 8)."""
     if noise_sigma <= CLEAN_DEMO_NOISE:
         return frames
-    return torch.cat([bilateral_filter(frames[0], 3.0 * noise_sigma * 3**0.5)[None], frames[1:]])
+    first = frames[0]
+    agree = ((frames - first).pow(2).sum(-3, keepdim=True) < 3 * (3.0 * noise_sigma) ** 2).to(frames.dtype)
+    averaged = (frames * agree).sum(0) / agree.sum(0)
+    remaining_sigma = noise_sigma / float(agree.sum(0).mean()) ** 0.5
+    return torch.cat([bilateral_filter(averaged, 3.0 * remaining_sigma * 3**0.5)[None], frames[1:]])
 
 
 def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: int, noise_sigma: float = 0.0) -> torch.Tensor:
@@ -142,7 +148,9 @@ def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: i
     was not in the first: where the demonstrated object came to rest. On a noisy demo
     (`noise_sigma` above CLEAN_DEMO_NOISE) a pixel counts only if it also differs from the
     median-filtered first frame by more than 4 noise sigmas: noise alone seldom moves a pixel
-    that far, and the object is not in the first frame, so the filter loses nothing of it.
+    that far, and the object is not in the first frame, so the filter loses nothing of it. The
+    test that the colour was not there before reads the median-filtered first frame too, so a
+    lone noisy pixel of the object's hue cannot veto the cell (session 8).
     3 x H x W -> H/p x W/p."""
 
     def of_hue(image):
@@ -153,7 +161,8 @@ def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: i
     def pooled(mask):
         return nn.functional.max_pool2d(mask[None, None], pool)[0, 0]
 
-    arrived = of_hue(last)
+    arrived, before = of_hue(last), first
     if noise_sigma > CLEAN_DEMO_NOISE:
-        arrived = arrived * ((last - median_filter(first)).norm(dim=0) > 4.0 * noise_sigma).to(last.dtype)
-    return pooled(arrived) * (1 - pooled(of_hue(first)))
+        before = median_filter(first)
+        arrived = arrived * ((last - before).norm(dim=0) > 4.0 * noise_sigma).to(last.dtype)
+    return pooled(arrived) * (1 - pooled(of_hue(before)))

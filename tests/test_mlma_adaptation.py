@@ -151,3 +151,26 @@ def test_the_bilateral_filter_averages_noise_within_a_region_but_not_across_its_
     assert (smoothed - image).std() < 0.6 * (noisy - image).std()
     # The columns next to the edge keep their side's level: no blur across it.
     assert (smoothed[:, :, 7] - 0.3).abs().mean() < 0.03 and (smoothed[:, :, 8] - 0.8).abs().mean() < 0.03
+
+
+def test_a_noisy_descriptor_frame_averages_the_frames_that_saw_the_same_surface_and_not_the_object():
+    clean = _yellowish_table_demo()
+    noisy = _noisy(clean, 20 / 255)
+    sigma = demo_noise_sigma(noisy[0], noisy[-1])
+    first = descriptor_frames(noisy, sigma)[0]
+    spatial_only = bilateral_filter(noisy[0], 3.0 * sigma * 3**0.5)
+    inside_bin = (slice(None), slice(9, 23), slice(9, 23))
+    error, spatial_error = ((image - clean[0])[inside_bin].abs().mean() for image in (first, spatial_only))
+    assert error < 0.8 * spatial_error  # three frames of the bin floor, not one
+    # The object came only in the last frame: its pixels are read from the frames before it.
+    object_pixels = (slice(None), slice(14, 16), slice(14, 16))
+    assert (first[object_pixels] - clean[0][object_pixels]).abs().max() < 0.15
+    assert descriptor_frames(noisy, sigma)[1:].equal(noisy[1:])
+
+
+def test_a_lone_noisy_pixel_of_the_objects_hue_in_the_first_frame_does_not_veto_its_cell():
+    noisy = _noisy(_yellowish_table_demo(), 20 / 255)
+    noisy[0, :, 12, 13] = torch.tensor(colorsys.hsv_to_rgb(OBJECT_HUE, 0.9, 0.9))  # cell (3, 3), before the object came
+    sigma = demo_noise_sigma(noisy[0], noisy[-1])
+    assert colour_appeared(noisy[0], noisy[-1], OBJECT_HUE, 4, 0.0)[3, 3] == 0  # read as it is, the pixel vetoes
+    assert colour_appeared(noisy[0], noisy[-1], OBJECT_HUE, 4, sigma)[3, 3] == 1
