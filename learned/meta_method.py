@@ -67,6 +67,11 @@ class MetaModel(nn.Module):
         """Parameters the inner loop adapts; empty for methods without one."""
         return ()
 
+    def read_demo(self, demo: torch.Tensor) -> torch.Tensor:
+        """The support demo (T x 3 x R x R) as the inner loop reads it; as it is here. Called
+        before the inner loop's transforms, so it may run modules of its own."""
+        return demo
+
     def inner_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
         raise NotImplementedError(f"{type(self).__name__} has no inner loop")
 

@@ -20,8 +20,10 @@ docs/learning_notes.md:
   and p_k a target prototype. W_k has two blocks. Its block on h_k reaches the conv and RGB
   channels: a demo-dependent shift of where their prototype lands. Its block on d_k - p_k is
   diagonal.
-- A noisy demo (its pixel noise measured from the demo itself) is read with a stricter prior
-  and a denoised first frame for the colour channels; a clean one as it is.
+- A demo is first read through a separately trained colour corrector that undoes an
+  estimated RGB cast (learned.colour_constancy). A noisy demo (its pixel noise measured from
+  the demo itself) is read with a stricter prior and a denoised first frame for the colour
+  channels. A clean, uncast demo is read as it is.
 - The inner loop adapts only the prototypes p_k: one step moves each towards d_k, so phi
   holds the demonstrated bin's appearance.
 - The adapted F_k of a query are F_k's conv and RGB channels, their squared discrepancy
@@ -37,6 +39,7 @@ import dataclasses
 import torch
 from torch import nn
 
+from learned.colour_constancy import correct_demo, shipped_corrector
 from learned.layers import (
     ConvNormRelu,
     TemporalAdaptation,
@@ -81,6 +84,10 @@ class MlmaConfig(MethodConfig):
     # clean demo is read as before either way. It has no weights, so a trained model takes it
     # without retraining.
     noise_aware_demos: bool = True
+    # Read every demo through the shipped colour corrector (learned.colour_constancy), which
+    # undoes an estimated RGB cast and leaves a demo it finds uncast exactly as it is. It is
+    # trained on its own, so a trained model takes it without retraining.
+    colour_corrected_demos: bool = True
 
     @property
     def fixed_kernel(self) -> bool:
@@ -155,6 +162,11 @@ class MlmaDaml(MetaModel):
         if not self.config.hue_bins:
             return images
         return torch.cat([images, hue_histogram(images, self.config.hue_bins, self.config.hue_saturation_floor)], dim=-3)
+
+    def read_demo(self, demo: torch.Tensor) -> torch.Tensor:
+        if not self.config.colour_corrected_demos:
+            return demo
+        return correct_demo(shipped_corrector(str(demo.device)), demo)
 
     def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""

@@ -177,11 +177,11 @@ def enhance_images(batch: MetaBatch, rng: np.random.Generator, fraction: float =
     support = batch.support.clone()
     for index in range(support.shape[0]):
         if rng.uniform() < fraction:
-            support[index] = _enhance_demo(support[index], kinds[rng.integers(len(kinds))], rng)
+            support[index] = enhance_demo(support[index], kinds[rng.integers(len(kinds))], rng)
     return dataclasses.replace(batch, support=support)
 
 
-def _enhance_demo(frames: torch.Tensor, kind: str, rng: np.random.Generator) -> torch.Tensor:
+def enhance_demo(frames: torch.Tensor, kind: str, rng: np.random.Generator) -> torch.Tensor:
     """frames: T x 3 x H x W in [0, 1]; the levels are Test Set 2's, over 255."""
     if kind == "salt_and_pepper":  # black or white pixels
         pixels = torch.from_numpy(rng.uniform(size=(frames.shape[0], 1, *frames.shape[2:])) < rng.uniform(*SALT_AND_PEPPER_FRACTION))

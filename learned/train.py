@@ -65,7 +65,7 @@ def adapt_to_demo(model: MetaModel, demo: torch.Tensor, labels: SupportLabels | 
     if not names or inner.steps == 0:
         return params, buffers
     config = dataclasses.replace(inner, adapted=names, first_order=inner.first_order or not training)
-    return adapt(_inner_loss(model), params, buffers, (demo, labels), config), buffers
+    return adapt(_inner_loss(model), params, buffers, (model.read_demo(demo), labels), config), buffers
 
 
 def meta_loss(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str = "cross_entropy") -> torch.Tensor:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from perception.background_repaint import background_colour, to_uint8
 from perception.corruption_levels import (
     GAUSSIAN_SIGMA,
     RGB_GAIN,
@@ -26,12 +27,12 @@ AUGMENTATIONS = (
 
 def gaussian_noise(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     sigma = rng.uniform(*GAUSSIAN_SIGMA)
-    return _to_uint8(frames.astype(np.float32) + rng.normal(0.0, sigma, frames.shape))
+    return to_uint8(frames.astype(np.float32) + rng.normal(0.0, sigma, frames.shape))
 
 
 def uniform_noise(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     half_width = rng.uniform(*UNIFORM_HALF_WIDTH)
-    return _to_uint8(frames.astype(np.float32) + rng.uniform(-half_width, half_width, frames.shape))
+    return to_uint8(frames.astype(np.float32) + rng.uniform(-half_width, half_width, frames.shape))
 
 
 def salt_and_pepper(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -46,7 +47,7 @@ def rgb_transform(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """A random colour cast: per-channel gain and offset, the same for every frame."""
     gain = rng.uniform(*RGB_GAIN, 3)
     offset = rng.uniform(*RGB_OFFSET, 3)
-    return _to_uint8(frames.astype(np.float32) * gain + offset)
+    return to_uint8(frames.astype(np.float32) * gain + offset)
 
 
 def cropped_border(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -59,21 +60,6 @@ def cropped_border(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
             for f in frames.reshape(-1, height, width, 3)
         ]
     ).reshape(frames.shape)
-
-
-def background_colour(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Repaints the background (the most common colour of the first frame, i.e. the table)
-    with a random new colour, keeping its shading."""
-    first = frames.reshape(-1, *frames.shape[-3:])[0]
-    quantised = (first // 16).reshape(-1, 3)
-    values, counts = np.unique(quantised, axis=0, return_counts=True)
-    background = values[np.argmax(counts)].astype(np.float32) * 16 + 8
-    new_colour = rng.uniform(30.0, 225.0, 3)
-    pixels = frames.astype(np.float32)
-    distance = np.linalg.norm(pixels - background, axis=-1, keepdims=True)
-    mask = distance < 28.0
-    shading = pixels.mean(axis=-1, keepdims=True) / max(float(background.mean()), 1.0)
-    return _to_uint8(np.where(mask, new_colour * shading, pixels))
 
 
 _FUNCTIONS = {
@@ -98,7 +84,3 @@ def augment(frames: np.ndarray, name: str, seed: int) -> np.ndarray:
 def augmentation_of_test2_copy(index: int) -> str:
     """The augmentation of Test Set 2 copy `index` (0-19): the six kinds in turn."""
     return AUGMENTATIONS[index % len(AUGMENTATIONS)]
-
-
-def _to_uint8(values: np.ndarray) -> np.ndarray:
-    return np.clip(np.rint(values), 0, 255).astype(np.uint8)

@@ -10,32 +10,10 @@ from learned.goal_predictor import make_goal_predictor
 from perception.calibration import CameraCalibration
 from perception.grid import world_to_cell
 from planner.grasp import grasp_height
+from conftest import DEMO_RESOLUTION as RESOLUTION
 from stack.cli_make_demos import main as make_demos
 from stack.demo_dataset import DEFAULT_SPLITS, task_appearance
 from stack.tasks import hue_distance, is_held_out_hue
-
-RESOLUTION = 48
-
-
-def _make(tmp_path_factory, split, tasks, scenes=None):
-    out = tmp_path_factory.mktemp(split) / f"{split}.h5"
-    argv = ["--split", split, "--tasks", str(tasks), "--resolution", str(RESOLUTION), "--out", str(out),
-            "--workers", "1", "--chunk", "1"]
-    if scenes:
-        argv += ["--scenes-per-task", str(scenes)]
-    assert make_demos(argv) == 0
-    return out
-
-
-@pytest.fixture(scope="module")
-def train_file(tmp_path_factory):
-    return _make(tmp_path_factory, "train", 1, 2)
-
-
-@pytest.fixture(scope="module")
-def test2_file(tmp_path_factory):
-    return _make(tmp_path_factory, "test2", 1)
-
 
 def test_tiny_train_split_generates_reloads_and_validates(train_file):
     with open_dataset(train_file) as dataset:
@@ -92,7 +70,7 @@ def test_test_tasks_are_held_out_of_training():
         assert is_held_out_hue(task_appearance(DEFAULT_SPLITS["test3"], 0, task).hue)
 
 
-def test_test2_is_test1_with_twenty_augmented_supports(test2_file, tmp_path_factory):
+def test_test2_is_test1_with_twenty_augmented_supports(test2_file, test1_file):
     with open_dataset(test2_file) as dataset:
         assert len(dataset) == 21
         pairs = evaluation_pairs(dataset)
@@ -101,8 +79,7 @@ def test_test2_is_test1_with_twenty_augmented_supports(test2_file, tmp_path_fact
         assert len(augmentations) == 6
         results = evaluate_offline(make_goal_predictor("oracle"), dataset)
         assert all(r.success for r in results)
-    test1 = _make(tmp_path_factory, "test1", 1)
-    with open_dataset(test1) as plain, open_dataset(test2_file) as augmented:
+    with open_dataset(test1_file) as plain, open_dataset(test2_file) as augmented:
         np.testing.assert_array_equal(plain.episode(0)["bins_pose"], augmented.episode(0)["bins_pose"])
         assert not np.array_equal(plain.episode(0)["human_frames"], augmented.episode(0)["human_frames"])
 
