@@ -1,15 +1,15 @@
 """Undoing a colour cast on a demonstration before it is read.
 
 Test Set 2 casts some demos with a per-channel gain and offset (one for all frames). The
-target bin's hue then moves as far as the near-colour negatives', and the shipped model's C
-head falls from 96% to 58% on such demos; read with the clean demo's colours it scores 88%
-(docs/learning_notes.md, session 8). A single demo cannot be undone by a fixed rule: its table,
-background and lighting vary too. But some of the scene is known: the object is yellow, the
-table and background are greyish, bins are saturated. So a small CNN, trained on the training
-split's demos with random casts at the paper's enhancement levels (and noise, so that a noisy
-demo is not taken for a cast), estimates the gain and offset, and the demo is read through
-their inverse. A cast estimated as close to identity is left alone, so a clean demo is read
-bit for bit as before.
+target bin's hue then moves as far as the near-colour negatives'. On the noisy validation
+split the shipped model's C head scored 58% on such demos, and 88% when it read the colours of
+each demo's clean twin (docs/learning_notes.md, session 8). A single demo cannot be undone by
+a fixed rule: its table, background and lighting vary too. But some of the scene is known: the
+object is yellow, tables and backgrounds are greyish, bins are saturated. So a small CNN,
+trained on the training split's demos with random casts at the paper's enhancement levels,
+estimates the gain and offset, and the demo is read through their inverse. Pixel noise and
+repainted tables are in its training too, as no cast. A cast estimated as close to identity is
+left alone, so a clean demo is read bit for bit as before.
 
 The corrector has its own weights and training (`train-colour-corrector`); the meta-learned
 models do not learn through it.
@@ -65,9 +65,26 @@ class DemoColourCorrector(nn.Module):
         features = self.convs(add_coordinates(frames.flatten(1, 2)))
         pooled = torch.cat([features.mean((-2, -1)), features.amax((-2, -1))], dim=1)
         per_channel = frames.transpose(1, 2).reshape(batch, 3, -1)
-        quantiles = torch.quantile(per_channel, self.quantiles, dim=-1).transpose(0, 1).flatten(1)
+        quantiles = channel_quantiles(per_channel, self.quantiles).transpose(1, 2).flatten(1)  # quantile-major
         log_gain, offset = self.regressor(torch.cat([pooled, quantiles], dim=1)).split(3, dim=1)
         return log_gain.exp(), offset * 0.1
+
+
+def channel_quantiles(values: torch.Tensor, quantiles: torch.Tensor) -> torch.Tensor:
+    """torch.quantile's (linear) quantiles of each row of `values` (... x N in [0, 1]), read off
+    a histogram of 256 levels: exact for 8-bit images, to 1/255 otherwise, and without sorting
+    every pixel (about 10 times faster at 64 px). ... x N -> ... x len(quantiles)."""
+    levels = (values * 255).round().clamp(0, 255).long()
+    cumulative = torch.zeros(*values.shape[:-1], 256, device=values.device).scatter_add_(
+        -1, levels, torch.ones_like(values)).cumsum(-1)
+    position = quantiles * (values.shape[-1] - 1)
+    below, above = position.floor(), position.ceil()
+
+    def order_statistic(rank):
+        return torch.searchsorted(cumulative, rank.expand(*values.shape[:-1], -1).contiguous(), right=True).to(values.dtype) / 255
+
+    fraction = position - below
+    return order_statistic(below) * (1 - fraction) + order_statistic(above) * fraction
 
 
 def uncast(frames: torch.Tensor, gain: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:

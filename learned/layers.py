@@ -103,11 +103,20 @@ def demo_noise_sigma(first: torch.Tensor, last: torch.Tensor) -> float:
     return float((last - first).abs().median()) / (0.6745 * 2**0.5)
 
 
-def median_filter(image: torch.Tensor, size: int = 3) -> torch.Tensor:
-    """Per-channel median over size x size neighbourhoods: C x H x W -> C x H x W."""
-    padded = nn.functional.pad(image[None], (size // 2,) * 4, mode="replicate")[0]
-    patches = padded.unfold(1, size, 1).unfold(2, size, 1)
-    return patches.reshape(*patches.shape[:3], -1).median(-1).values
+# A sorting network for the median of 9 (Paeth's): 19 compare-exchanges, each an elementwise
+# min and max of whole images, several times faster than sorting every pixel's neighbourhood.
+_MEDIAN_OF_9 = ((1, 2), (4, 5), (7, 8), (0, 1), (3, 4), (6, 7), (1, 2), (4, 5), (7, 8), (0, 3), (5, 8),
+                (4, 7), (3, 6), (1, 4), (2, 5), (4, 7), (4, 2), (6, 4), (4, 2))
+
+
+def median_filter(image: torch.Tensor) -> torch.Tensor:
+    """Per-channel median over 3 x 3 neighbourhoods (edges replicated): C x H x W -> C x H x W."""
+    height, width = image.shape[-2:]
+    padded = nn.functional.pad(image[None], (1,) * 4, mode="replicate")[0]
+    values = [padded[:, dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
+    for a, b in _MEDIAN_OF_9:
+        values[a], values[b] = torch.minimum(values[a], values[b]), torch.maximum(values[a], values[b])
+    return values[4]
 
 
 def bilateral_filter(image: torch.Tensor, sigma_range: float, sigma_space: float = 1.5, radius: int = 2) -> torch.Tensor:

@@ -8,7 +8,7 @@ import torch
 
 from learned.checkpoint import CheckpointError
 from learned.cli_train_colour_corrector import main as train_colour_corrector
-from learned.colour_constancy import correct_demo, load_corrector, shipped_corrector, uncast
+from learned.colour_constancy import channel_quantiles, correct_demo, load_corrector, shipped_corrector, uncast
 from learned.dataset import open_dataset
 from learned.evaluation import evaluation_pairs
 from learned.mlma_daml import MlmaConfig, MlmaDaml
@@ -63,3 +63,10 @@ def test_train_colour_corrector_writes_a_loadable_checkpoint_and_reports_errors(
         load_corrector(out)
     assert train_colour_corrector(["--data", str(tmp_path / "missing.h5"), "--out", str(out)]) == 2
     assert "train-colour-corrector: error:" in capsys.readouterr().err
+
+
+def test_channel_quantiles_match_torch_quantile_on_8_bit_images():
+    values = torch.randint(0, 256, (2, 3, 500)).float() / 255
+    quantiles = torch.tensor([0.0, 0.02, 0.5, 0.77, 1.0])
+    expected = torch.quantile(values, quantiles, dim=-1).movedim(0, -1)
+    assert torch.allclose(channel_quantiles(values, quantiles), expected, atol=1e-6)

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor
-from learned.layers import bilateral_filter, colour_appeared, demo_noise_sigma, descriptor_frames, hue_histogram
+from learned.layers import bilateral_filter, colour_appeared, demo_noise_sigma, descriptor_frames, hue_histogram, median_filter
 from learned.maml import InnerLoopConfig
 from learned.mlma_daml import MlmaConfig, MlmaDaml
 from learned.train import adapt_to_demo
@@ -174,3 +174,10 @@ def test_a_lone_noisy_pixel_of_the_objects_hue_in_the_first_frame_does_not_veto_
     sigma = demo_noise_sigma(noisy[0], noisy[-1])
     assert colour_appeared(noisy[0], noisy[-1], OBJECT_HUE, 4, 0.0)[3, 3] == 0  # read as it is, the pixel vetoes
     assert colour_appeared(noisy[0], noisy[-1], OBJECT_HUE, 4, sigma)[3, 3] == 1
+
+
+def test_the_median_filter_is_each_pixels_3_by_3_median():
+    image = torch.rand(3, 9, 11, generator=torch.Generator().manual_seed(3))
+    padded = torch.nn.functional.pad(image[None], (1, 1, 1, 1), mode="replicate")[0]
+    expected = padded.unfold(1, 3, 1).unfold(2, 3, 1).reshape(3, 9, 11, 9).median(-1).values
+    assert torch.equal(median_filter(image), expected)
