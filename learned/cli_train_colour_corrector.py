@@ -1,8 +1,9 @@
-"""`train-colour-corrector`: trains the demo colour corrector (learned.colour_constancy) on the
-human demos of a training split. Each step corrupts a batch of clean demos as the paper's
-enhancement does (Sec. IV-A, Test Set 2's levels): a random RGB cast, pixel noise or nothing,
-and the corrector learns the cast (identity for the others) from the corrupted demo. Its
-loss is the corrected demo's squared error against the clean one."""
+"""`train-colour-corrector`: trains the demo colour corrector (learned.colour_constancy) on every
+demo of a training split (human and robot, and each mirrored). Each step corrupts a batch of
+clean demos as the paper's enhancement does (Sec. IV-A, Test Set 2's levels): a random RGB
+cast, or a corruption that is no cast (pixel noise, test2's new table colour) or nothing. The
+loss is the corrected demo's squared error against the clean demo for a cast, and against the
+demo itself otherwise: what is no cast must be left as it is."""
 
 from __future__ import annotations
 
@@ -68,7 +69,7 @@ def corrector_loss(corrector: DemoColourCorrector, observed, target) -> torch.Te
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="train-colour-corrector", description=__doc__)
-    parser.add_argument("--data", type=Path, required=True, help="a training split from make-demos (its human demos)")
+    parser.add_argument("--data", type=Path, required=True, help="a training split from make-demos (all its demos)")
     parser.add_argument("--validation", type=Path, help="a split whose human demos measure the corrector (default: none)")
     parser.add_argument("--out", type=Path, required=True, help="checkpoint directory")
     parser.add_argument("--iterations", type=int, default=3000)

@@ -21,7 +21,6 @@ import dataclasses
 import functools
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -75,8 +74,7 @@ def channel_quantiles(values: torch.Tensor, quantiles: torch.Tensor) -> torch.Te
     a histogram of 256 levels: exact for 8-bit images, to 1/255 otherwise, and without sorting
     every pixel (about 10 times faster at 64 px). ... x N -> ... x len(quantiles)."""
     levels = (values * 255).round().clamp(0, 255).long()
-    cumulative = torch.zeros(*values.shape[:-1], 256, device=values.device).scatter_add_(
-        -1, levels, torch.ones_like(values)).cumsum(-1)
+    cumulative = values.new_zeros((*values.shape[:-1], 256)).scatter_add_(-1, levels, torch.ones_like(values)).cumsum(-1)
     position = quantiles * (values.shape[-1] - 1)
     below, above = position.floor(), position.ceil()
 
