@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from learned.checkpoint import CheckpointError
+from learned.checkpoint import CheckpointError, load_config, load_training_state, load_weights
 from learned.colour_constancy import ColourCorrectorConfig, DemoColourCorrector, correct_demo, save_corrector, uncast
 from learned.dataset import DatasetError
 from learned.layers import hue_saturation_value
@@ -69,13 +70,15 @@ def corrector_loss(corrector: DemoColourCorrector, observed, target) -> torch.Te
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="train-colour-corrector", description=__doc__)
-    parser.add_argument("--data", type=Path, required=True, help="a training split from make-demos (all its demos)")
+    parser.add_argument("--data", type=Path, help="a training split from make-demos (all its demos)")
     parser.add_argument("--validation", type=Path, help="a split whose human demos measure the corrector (default: none)")
     parser.add_argument("--out", type=Path, required=True, help="checkpoint directory")
     parser.add_argument("--iterations", type=int, default=3000)
     parser.add_argument("--batch", type=int, default=32)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--save-every", type=int, default=500, help="checkpoint (weights and training state) this often")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--json", type=Path, help="write the validation report here too")
     return parser
@@ -126,17 +129,40 @@ def main(argv=None) -> int:
         return 2
 
 
+def _settings(args) -> dict:
+    """What the run trains on and how: from the command line, or on --resume from the run."""
+    if args.resume:
+        config = load_config(args.out)
+        if config.get("kind") != "colour-corrector" or "training" not in config:
+            raise CheckpointError(f"{args.out}: not a colour corrector run to resume")
+        return config["training"]
+    if args.data is None:
+        raise ValueError("--data is needed (or --resume)")
+    if (args.out / "config.json").exists():
+        raise ValueError(f"{args.out} holds a corrector already; use --resume or another --out")
+    return {"data": str(args.data), "iterations": args.iterations, "batch": args.batch, "lr": args.lr, "seed": args.seed}
+
+
 def _train(args) -> int:
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
+    settings = _settings(args)
+    torch.manual_seed(settings["seed"])
+    rng = np.random.default_rng(settings["seed"])
     device = pick_device(args.device)
-    demos = training_demos(args.data)
+    demos = training_demos(Path(settings["data"]))
     corrector = DemoColourCorrector(ColourCorrectorConfig()).to(device)
-    optimizer = torch.optim.Adam(corrector.parameters(), lr=args.lr)
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, args.iterations)
-    progress = tqdm(range(args.iterations), desc="colour corrector", mininterval=5)
-    for _ in progress:
-        clean = to_images(demos[rng.choice(len(demos), args.batch)], device)
+    optimizer = torch.optim.Adam(corrector.parameters(), lr=settings["lr"])
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, settings["iterations"])
+    start = 0
+    if args.resume:
+        load_weights(args.out, corrector)
+        start = load_training_state(args.out, optimizer, rng)
+        # The optimizer's restored rate is the schedule's at `start`; the cosine goes on from there.
+        schedule.last_epoch = start
+    writer = SummaryWriter(str(args.out / "tensorboard"))
+    progress = tqdm(range(start, settings["iterations"]), desc="colour corrector", mininterval=5,
+                    initial=start, total=settings["iterations"])
+    for step in progress:
+        clean = to_images(demos[rng.choice(len(demos), settings["batch"])], device)
         observed, target = corrupted_batch(clean, rng)
         loss = corrector_loss(corrector, observed, target)
         optimizer.zero_grad()
@@ -144,11 +170,15 @@ def _train(args) -> int:
         optimizer.step()
         schedule.step()
         progress.set_postfix(loss=f"{loss.item() * 255 ** 2:.1f}")
-    report = {"data": str(args.data), "iterations": args.iterations, "seed": args.seed}
+        writer.add_scalar("loss", loss.item(), step + 1)
+        if (step + 1) % args.save_every == 0 and step + 1 < settings["iterations"]:
+            save_corrector(args.out, corrector, {"training": settings}, optimizer, step + 1, rng)
+    writer.close()
+    report = {"training": settings}
     if args.validation:
-        report["validation"] = {"data": str(args.validation), **validate(corrector, human_demos(args.validation), args.seed, device)}
+        report["validation"] = {"data": str(args.validation), **validate(corrector, human_demos(args.validation), settings["seed"], device)}
         print(json.dumps(report["validation"], indent=1))
-    save_corrector(args.out, corrector.cpu(), report)
+    save_corrector(args.out, corrector, report, optimizer, settings["iterations"], rng)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))
     return 0

@@ -119,6 +119,9 @@ def load_corrector(directory: Path) -> DemoColourCorrector:
     return corrector
 
 
-def save_corrector(directory: Path, corrector: DemoColourCorrector, report: dict) -> None:
+def save_corrector(directory: Path, corrector: DemoColourCorrector, report: dict, optimizer=None, step: int = 0,
+                   numpy_rng=None) -> None:
+    """config.json (kind, model config, `report`) and model.safetensors; with an optimizer,
+    the training state too, for an exact resume."""
     save_checkpoint(directory, {"kind": "colour-corrector", "model": dataclasses.asdict(corrector.config), **report},
-                    corrector)
+                    corrector, optimizer, step, numpy_rng)

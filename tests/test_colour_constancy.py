@@ -70,3 +70,27 @@ def test_channel_quantiles_match_torch_quantile_on_8_bit_images():
     quantiles = torch.tensor([0.0, 0.02, 0.5, 0.77, 1.0])
     expected = torch.quantile(values, quantiles, dim=-1).movedim(0, -1)
     assert torch.allclose(channel_quantiles(values, quantiles), expected, atol=1e-6)
+
+
+def test_an_interrupted_corrector_run_resumes_exactly(train_file, tmp_path, monkeypatch):
+    import learned.cli_train_colour_corrector as cli
+    from safetensors.torch import load_file
+
+    argv = ["--data", str(train_file), "--iterations", "4", "--batch", "2", "--save-every", "2", "--device", "cpu"]
+    assert train_colour_corrector([*argv, "--out", str(tmp_path / "straight")]) == 0
+    real_loss, calls = cli.corrector_loss, []
+
+    def interrupted_after_two_steps(*args):
+        calls.append(1)
+        if len(calls) > 2:
+            raise KeyboardInterrupt
+        return real_loss(*args)
+
+    monkeypatch.setattr(cli, "corrector_loss", interrupted_after_two_steps)
+    with pytest.raises(KeyboardInterrupt):
+        train_colour_corrector([*argv, "--out", str(tmp_path / "pieces")])
+    monkeypatch.setattr(cli, "corrector_loss", real_loss)
+    assert train_colour_corrector(["--out", str(tmp_path / "pieces"), "--resume", "--device", "cpu"]) == 0
+    straight, pieces = (load_file(str(tmp_path / run / "model.safetensors")) for run in ("straight", "pieces"))
+    assert all(torch.equal(straight[name], pieces[name]) for name in straight)
+    assert train_colour_corrector([*argv, "--out", str(tmp_path / "straight")]) == 2  # will not overwrite a run
