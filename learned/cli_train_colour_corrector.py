@@ -24,7 +24,6 @@ from learned.layers import hue_saturation_value
 from learned.task_data import TaskData, enhance_demo, to_images
 from learned.train import pick_device
 from perception.background_repaint import background_colour
-from perception.corruption_levels import RGB_GAIN, RGB_OFFSET
 
 # What a training demo goes through: a cast, or what is no cast (nothing, pixel noise, a
 # table repainted in any colour: a saturated table alone must not pass for a cast).
@@ -36,14 +35,10 @@ def corrupt(clean: torch.Tensor, kind: str, rng: np.random.Generator) -> tuple[t
     """A clean demo (T x 3 x R x R) -> (the demo corrupted by `kind`, what correcting it should
     give): the clean demo for a cast, the corrupted demo itself for every other kind, which a
     colour correction must leave alone (a repainted table is the scene's, not the camera's)."""
-    if kind == "rgb_transform":
-        gain = torch.tensor(rng.uniform(*RGB_GAIN, 3), dtype=clean.dtype, device=clean.device)
-        offset = torch.tensor(rng.uniform(*RGB_OFFSET, 3) / 255, dtype=clean.dtype, device=clean.device)
-        return (clean * gain[:, None, None] + offset[:, None, None]).clamp(0, 1), clean
     if kind == "none":
         return clean, clean
     observed = repainted(clean, rng) if kind == "background_colour" else enhance_demo(clean, kind, rng)
-    return observed, observed
+    return observed, clean if kind == "rgb_transform" else observed
 
 
 def corrupted_batch(clean: torch.Tensor, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
