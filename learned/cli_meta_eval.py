@@ -21,7 +21,7 @@ import numpy as np
 from learned.checkpoint import CheckpointError, load_weights
 from learned.cli_meta_train import load_run
 from learned.dataset import DatasetError
-from learned.evaluation import SUPPORT_DOMAIN
+from learned.evaluation import SUPPORT_DOMAIN, spread_pairs
 from learned.meta_method import method_entry
 from learned.table_runs import TABLE_ROWS
 from learned.task_data import TaskData
@@ -41,7 +41,7 @@ def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=No
     data = TaskData.load(data_path)
     if data.resolution != model.config.resolution:
         raise ValueError(f"{data_path} is {data.resolution} px; the checkpoint expects {model.config.resolution}")
-    pairs = data.pairs[::stride][:limit]
+    pairs = spread_pairs(data.pairs, data.task_ids, stride)[:limit]
     domain = domain or SUPPORT_DOMAIN[data.split]
     rates = evaluate_pairs(model, data, pairs, domain, train_config.inner, device)
     return {"checkpoint": str(checkpoint), "data": str(data_path), "split": data.split, "method": model.config.method,
@@ -153,7 +153,7 @@ def main(argv=None) -> int:
     parser.add_argument("--data", type=Path)
     parser.add_argument("--json", type=Path)
     parser.add_argument("--limit", type=int, help="score only the first N pairs")
-    parser.add_argument("--stride", type=int, default=1, help="score every k-th pair (test2: all tasks, fewer copies)")
+    parser.add_argument("--stride", type=int, default=1, help="score every k-th pair of each task, the start rotating over tasks (test2: every corruption kind, fewer copies)")
     parser.add_argument("--domain", choices=("human", "robot"), help="support demos (default: the split's)")
     parser.add_argument("--device", default="auto")
     parser.add_argument("--table", type=Path, metavar="RUNS", help="gather the runs under RUNS into Tables I-III")

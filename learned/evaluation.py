@@ -35,6 +35,24 @@ def evaluation_pairs(dataset: DemoDataset) -> list[tuple[int, int]]:
     return pairs
 
 
+
+def spread_pairs(pairs: list[tuple[int, int]], task_ids: np.ndarray, stride: int) -> list[tuple[int, int]]:
+    """Every `stride`-th pair of each task, the first one moving on by one from task to task.
+    A plain pairs[::stride] would not do: test2's 20 copies of a demo cycle through its 6
+    corruption kinds, and every 4th copy holds only 3 of them. Rotating the start scores each
+    copy, and so each kind, as often as the full split does (exactly, when the number of tasks
+    is a multiple of `stride`)."""
+    rank: dict[int, int] = {}
+    position: dict[int, int] = {}
+    chosen = []
+    for support, query in pairs:
+        task = int(task_ids[support])
+        rank.setdefault(task, len(rank))
+        if (position.get(task, 0) + rank[task]) % stride == 0:
+            chosen.append((support, query))
+        position[task] = position.get(task, 0) + 1
+    return chosen
+
 @dataclasses.dataclass
 class PairResult:
     task_id: int

@@ -64,8 +64,9 @@ TABLE_ROWS = MAIN_ROWS + ABLATION_ROWS
 CPU_TABLE_CONFIG = ("--iterations", "1000", "--batch", "8", "--save-every", "100", "--channels", "32")
 
 
-# test2 holds 20 corrupted copies of each of test1's 160 demos; every 4th pair keeps all tasks
-# and all corruption kinds while scoring 800 pairs, not 3200, per run.
+# test2 holds 20 corrupted copies of each of test1's 160 demos; every 4th copy of each task,
+# the start rotating over tasks (evaluation.spread_pairs), keeps all tasks and every corruption
+# kind in its share while scoring 800 pairs, not 3200, per run.
 TEST2_STRIDE = 4
 
 
