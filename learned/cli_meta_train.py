@@ -35,7 +35,7 @@ from learned.meta_method import (
     method_names,
 )
 from learned.task_data import ENHANCEMENTS, TaskData, enhance_images, sample_meta_batch
-from learned.train import TrainConfig, evaluate_pairs, meta_loss, pick_device
+from learned.train import TrainConfig, evaluate_pairs, meta_loss, pick_device, selection_score
 
 # The MLMA methods adapt only their target prototypes, whose inner gradient is divided by the
 # size of AO_k: a step of 50 (not the paper's 1e-4 over all weights) lets one step carry them
@@ -214,7 +214,7 @@ def _train(args) -> int:
                     writer.add_scalar(f"validation/success_{head}", rate, step)
                     progress.write(f"step {step}: validation success ({head} head) {rate:.3f}")
                 # RUN/best keeps the weights with the best validation success so far.
-                score = max(rates.values())
+                score = selection_score(rates)
                 if score > best_score(args.out):
                     save_checkpoint(args.out / "best", {**run_config, "validation": rates, "step": step}, model)
             save_checkpoint(args.out, run_config, model, optimizer, step, rng)
@@ -227,7 +227,7 @@ def best_score(run_directory: Path) -> float:
     path = run_directory / "best" / "config.json"
     if not path.is_file():
         return -1.0
-    return max(json.loads(path.read_text())["validation"].values())
+    return selection_score(json.loads(path.read_text())["validation"])
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """Every meta-trained method as a goal predictor: adapt once to a demonstration (cached), then
-predict the place target on query images with the F (regression) or C (grid) head.
+predict the place target on query images with the F (regression) or C (grid) head; C-peak reads
+the C head at its heatmap's peak centroid instead of Eq. 11's argmax cell centre.
 
 One registry entry per method (`meta-train --list-methods`). mlma-daml++ loads the shipped
 checkpoint when none is named; the others need `checkpoint=RUN_DIR` from `meta-train`.
@@ -24,7 +25,7 @@ from learned.goal_predictor import (
 from learned.maml import call
 from learned.meta_method import SupportLabels, method_names
 from learned.task_data import to_images
-from learned.train import adapt_to_demo, grid_goal, pick_device
+from learned.train import PEAK_HEAD, adapt_to_demo, grid_goal, grid_softmax, peak_centroid_goal, pick_device
 from perception.calibration import CameraCalibration
 
 SHIPPED_CHECKPOINTS = {"mlma-daml++": Path(__file__).parent / "checkpoints" / "mlma_daml_pp"}
@@ -48,8 +49,9 @@ class MetaPredictor(GoalPredictor):
         load_weights(Path(checkpoint), self.model)
         self.model.eval()
         head = head or ("C" if "C" in model.output_heads else "F")
-        if head not in model.output_heads:
-            raise ValueError(f"{self.method} has heads {list(model.output_heads)}, not '{head}'")
+        heads = model.output_heads + ((PEAK_HEAD,) if "C" in model.output_heads else ())
+        if head not in heads:
+            raise ValueError(f"{self.method} has heads {list(heads)}, not '{head}'")
         self.head, self.inner = head, train_config.inner
         self._adapted = None
         self._adapted_to = None
@@ -86,13 +88,12 @@ class MetaPredictor(GoalPredictor):
             outputs = call(self.model, phi, buffers, to_images(query.rgb[None], self.device), demo=self._demo)
         heatmap = None
         if "grid_logits" in outputs:
-            logits = outputs["grid_logits"][0]
-            heatmap = torch.softmax(logits.flatten(), 0).reshape(logits.shape).cpu().numpy()
+            heatmap = grid_softmax(outputs["grid_logits"][0]).cpu().numpy()
         if self.head == "F":
             return GoalPrediction(outputs["position"][0].cpu().numpy().astype(float), head="F", heatmap=heatmap)
         height, width = query.rgb.shape[:2]
-        position = grid_goal(heatmap, CameraCalibration(query.K, query.X_WC, width, height))
-        return GoalPrediction(position, head="C", heatmap=heatmap)
+        goal = peak_centroid_goal if self.head == PEAK_HEAD else grid_goal
+        return GoalPrediction(goal(heatmap, CameraCalibration(query.K, query.X_WC, width, height)), head=self.head, heatmap=heatmap)
 
 
 def _register_every_method() -> None:

@@ -13,9 +13,12 @@ from learned.maml import InnerLoopConfig, adapt, call, module_params
 from learned.meta_method import MetaModel, SupportLabels, outer_loss
 from learned.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs, check_enhancements
 from perception.calibration import CameraCalibration
-from perception.grid import cell_to_world, index_to_cell
+from perception.grid import cell_to_world, index_to_cell, peak_centroid
 
 BIN_TOP_HEIGHT = 0.08
+# The CL head read at its heatmap's peak centroid instead of Eq. 11's argmax cell centre
+# (peak_centroid_goal): scored beside C in every evaluation, never used to select a checkpoint.
+PEAK_HEAD = "C-peak"
 
 
 @dataclasses.dataclass
@@ -89,10 +92,11 @@ def _predict(model, phi, buffers, query, demo):
 
 
 def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: InnerLoopConfig, device) -> dict:
-    """Success of each head within SUCCESS_RADIUS (table plane) of the target bin centre."""
+    """Success of each head within SUCCESS_RADIUS (table plane) of the target bin centre; a
+    CL head also as PEAK_HEAD."""
     if model.needs_demo_actions and domain != "robot":
         raise ValueError(f"{model.config.method} adapts from a demo's actions; {data.split} has {domain} demos without them")
-    results = {"F": [], "C": []}
+    results = {"F": [], "C": [], PEAK_HEAD: []}
     model.eval()
     for start in range(0, len(pairs), 16):
         chunk = pairs[start : start + 16]
@@ -109,13 +113,26 @@ def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: 
     return {head: float(np.mean(v)) for head, v in results.items() if v}
 
 
+def grid_softmax(logits: torch.Tensor) -> torch.Tensor:
+    """M x M logits -> the probability of each cell."""
+    return torch.softmax(logits.flatten(), 0).reshape(logits.shape)
+
+
+def selection_score(rates: dict[str, float]) -> float:
+    """What picks RUN/best: the best of the model's own heads (F, C), so that the paper's
+    methods are selected as the paper reads them, not by PEAK_HEAD."""
+    return max(rate for head, rate in rates.items() if head != PEAK_HEAD)
+
+
 def head_positions(outputs: dict, data: TaskData, query_id: int) -> dict[str, np.ndarray]:
     positions = {}
     if "position" in outputs:
         positions["F"] = outputs["position"][0].detach().cpu().numpy()
     if "grid_logits" in outputs:
         calibration = CameraCalibration(data.robot_K[query_id], data.robot_X_WC[query_id], data.resolution, data.resolution)
-        positions["C"] = grid_goal(outputs["grid_logits"][0], calibration)
+        logits = outputs["grid_logits"][0].cpu()
+        positions["C"] = grid_goal(logits, calibration)
+        positions[PEAK_HEAD] = peak_centroid_goal(grid_softmax(logits), calibration)
     return positions
 
 
@@ -124,4 +141,13 @@ def grid_goal(grid_scores: torch.Tensor | np.ndarray, calibration: CameraCalibra
     grid_size = grid_scores.shape[-1]
     cell = index_to_cell(int(np.argmax(np.asarray(grid_scores).reshape(-1))), grid_size)
     return cell_to_world(cell, calibration, BIN_TOP_HEIGHT, grid_size)
+
+
+def peak_centroid_goal(cell_weights: torch.Tensor | np.ndarray, calibration: CameraCalibration) -> np.ndarray:
+    """Our reading of the CL head, beside Eq. 11's (PEAK_HEAD): T at the centre of mass of the
+    head's softmax `cell_weights` (M x M) around their peak (perception.grid.peak_centroid). A
+    bin often spans two cells; the argmax then picks either, and its centre can lie more than
+    8 cm from the bin's (docs/learning_notes.md, session 9)."""
+    weights = np.asarray(cell_weights)
+    return cell_to_world(peak_centroid(weights), calibration, BIN_TOP_HEIGHT, weights.shape[-1])
 

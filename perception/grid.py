@@ -23,17 +23,34 @@ def cell_of_pixel(uv: np.ndarray, width: int, height: int, grid_size: int = GRID
     return row, column
 
 
-def cell_centre_pixel(cell: tuple[int, int], width: int, height: int, grid_size: int = GRID_SIZE) -> np.ndarray:
+def cell_centre_pixel(cell: tuple[float, float], width: int, height: int, grid_size: int = GRID_SIZE) -> np.ndarray:
+    """The pixel at a cell's centre; a fractional (row, column), as from peak_centroid, lies
+    between the centres of the cells around it."""
     row, column = cell
-    if not (0 <= row < grid_size and 0 <= column < grid_size):
+    if not (0 <= row <= grid_size - 1 and 0 <= column <= grid_size - 1):
         raise ValueError(f"cell {cell} is outside the {grid_size} x {grid_size} grid")
     return np.array(
         [(column + 0.5) * width / grid_size - 0.5, (row + 0.5) * height / grid_size - 0.5]
     )
 
 
+def peak_centroid(weights: np.ndarray) -> tuple[float, float]:
+    """The (row, column) centre of mass of non-negative cell weights (M x M) over the 3 x 3
+    cells around the heaviest: between two cells when a bin spans both, the heaviest cell
+    itself when its neighbours weigh nothing."""
+    weights = np.asarray(weights, dtype=float)
+    row, column = np.unravel_index(int(np.argmax(weights)), weights.shape)
+    rows = slice(max(row - 1, 0), row + 2)
+    columns = slice(max(column - 1, 0), column + 2)
+    local = np.clip(weights[rows, columns], 0.0, None)
+    if local.sum() <= 0.0:
+        return float(row), float(column)
+    row_indices, column_indices = np.mgrid[rows, columns]
+    return float((local * row_indices).sum() / local.sum()), float((local * column_indices).sum() / local.sum())
+
+
 def cell_to_world(
-    cell: tuple[int, int], calibration: CameraCalibration, plane_z: float, grid_size: int = GRID_SIZE
+    cell: tuple[float, float], calibration: CameraCalibration, plane_z: float, grid_size: int = GRID_SIZE
 ) -> np.ndarray:
     """T(cell): the world point on the plane z = plane_z seen at the cell's centre."""
     uv = cell_centre_pixel(cell, calibration.width, calibration.height, grid_size)

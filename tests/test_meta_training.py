@@ -11,7 +11,7 @@ from learned.cli_meta_train import load_run, train_main
 from learned.maml import InnerLoopConfig
 from learned.mlma_daml import MlmaConfig, MlmaDaml
 from learned.task_data import MetaBatch, enhance_images
-from learned.train import meta_loss
+from learned.train import meta_loss, selection_score
 from stack.cli_make_demos import main as make_demos
 
 
@@ -50,7 +50,7 @@ def test_seeded_runs_are_deterministic_and_checkpoints_round_trip(tiny_train, tm
     load_weights(tmp_path / "a", model)
     assert all(torch.equal(v, a[k]) for k, v in model.state_dict().items())
     assert eval_main(["--checkpoint", str(tmp_path / "a"), "--data", str(tiny_train), "--json", str(tmp_path / "e.json")]) == 0
-    assert set(json.loads((tmp_path / "e.json").read_text())["success"]) == {"F", "C"}
+    assert set(json.loads((tmp_path / "e.json").read_text())["success"]) == {"F", "C", "C-peak"}
 
 
 def test_corrupt_or_mismatched_checkpoints_are_one_clear_error(tiny_train, tmp_path, capsys):
@@ -106,15 +106,16 @@ def test_inner_step_changes_the_prediction():
 
 def test_checkpoint_serves_as_a_goal_predictor(tiny_train, tmp_path):
     from learned.dataset import open_dataset
-    from learned.evaluation import evaluate_offline
+    from learned.evaluation import evaluate_offline, query_for_pair
     from learned.goal_predictor import make_goal_predictor
 
     _train(tiny_train, tmp_path / "run", 2)
     with open_dataset(tiny_train) as dataset:
-        for head in ("C", "F"):
+        for head in ("C", "F", "C-peak"):
             predictor = make_goal_predictor("mlma-daml++", checkpoint=tmp_path / "run", head=head)
             results = evaluate_offline(predictor, dataset)
             assert len(results) == 6 and all(np.isfinite(r.error_m) for r in results)
+            assert predictor.predict(query_for_pair(dataset.episode(0), dataset.episode(1), "human")).head == head
     with pytest.raises(CheckpointError, match="not 'mlma-daml'"):
         make_goal_predictor("mlma-daml", checkpoint=tmp_path / "run")
 
@@ -122,7 +123,9 @@ def test_checkpoint_serves_as_a_goal_predictor(tiny_train, tmp_path):
 def test_validation_keeps_the_best_checkpoint(tiny_train, tmp_path):
     _train(tiny_train, tmp_path / "run", 4, extra=("--val", str(tiny_train)))
     best = json.loads((tmp_path / "run/best/config.json").read_text())
-    assert set(best["validation"]) == {"F", "C"} and best["step"] in (2, 4)
+    assert set(best["validation"]) == {"F", "C", "C-peak"} and best["step"] in (2, 4)
+    # The peak-centroid reading is scored, but never picks the checkpoint.
+    assert selection_score({"F": 0.1, "C": 0.5, "C-peak": 0.9}) == 0.5
     assert eval_main(["--checkpoint", str(tmp_path / "run/best"), "--data", str(tiny_train)]) == 0
 
 

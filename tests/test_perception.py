@@ -11,6 +11,7 @@ from perception.grid import (
     cell_of_pixel,
     cell_to_world,
     index_to_cell,
+    peak_centroid,
     world_to_cell,
 )
 
@@ -30,6 +31,22 @@ def test_grid_to_world_and_back_round_trips_for_every_cell(calibration):
         assert world_to_cell(p_W, calibration) == cell
         np.testing.assert_allclose(calibration.world_to_pixel(p_W), cell_centre_pixel(cell, 128, 128), atol=1e-6)
 
+
+
+def test_peak_centroid_lies_between_the_cells_a_bin_spans():
+    weights = np.zeros((GRID_SIZE, GRID_SIZE))
+    weights[3, 4] = 0.5
+    assert peak_centroid(weights) == (3.0, 4.0)
+    weights[3, 5] = 0.5  # a bin over two cells: half-way between their centres
+    assert peak_centroid(weights) == pytest.approx((3.0, 4.5))
+    weights[0, 0] = 0.45  # outside the peak's neighbourhood: ignored
+    assert peak_centroid(weights) == pytest.approx((3.0, 4.5))
+    corner = np.zeros((GRID_SIZE, GRID_SIZE))
+    corner[0, 0], corner[1, 1] = 3.0, 1.0
+    assert peak_centroid(corner) == pytest.approx((0.25, 0.25))
+    # Between two cells, the pixel lies between their centres.
+    np.testing.assert_allclose(cell_centre_pixel((3.0, 4.5), 128, 128),
+                               (cell_centre_pixel((3, 4), 128, 128) + cell_centre_pixel((3, 5), 128, 128)) / 2)
 
 def test_pixel_to_plane_inverts_projection(calibration):
     rng = np.random.default_rng(0)
