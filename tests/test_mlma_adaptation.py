@@ -105,6 +105,9 @@ def test_hue_histogram_baseline_picks_the_demonstrated_hue_and_readapts_to_each_
     assert first[0] > 0.5 and first[1] < 0.0  # the image's bottom right: +x, -y in the world
     np.testing.assert_allclose(second, goal_for(OTHER_HUE, TARGET_HUE, make_goal_predictor("hue-histogram")))
     assert np.linalg.norm(first[:2] - second[:2]) > 0.2
+    # Read at the overlap's peak centroid, the goal stays on the same bin.
+    peak = goal_for(TARGET_HUE, OTHER_HUE, make_goal_predictor("hue-histogram", head="C-peak"))
+    assert peak[0] > 0.5 and peak[1] < 0.0
 
 
 def _noisy(frames: torch.Tensor, sigma: float, seed: int = 0) -> torch.Tensor:
