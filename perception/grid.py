@@ -40,8 +40,8 @@ def peak_centroid(weights: np.ndarray) -> tuple[float, float]:
     itself when its neighbours weigh nothing."""
     weights = np.asarray(weights, dtype=float)
     row, column = np.unravel_index(int(np.argmax(weights)), weights.shape)
-    rows = slice(max(row - 1, 0), row + 2)
-    columns = slice(max(column - 1, 0), column + 2)
+    rows = slice(max(row - 1, 0), min(row + 2, weights.shape[0]))
+    columns = slice(max(column - 1, 0), min(column + 2, weights.shape[1]))
     local = np.clip(weights[rows, columns], 0.0, None)
     if local.sum() <= 0.0:
         return float(row), float(column)

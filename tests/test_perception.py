@@ -44,6 +44,7 @@ def test_peak_centroid_lies_between_the_cells_a_bin_spans():
     corner = np.zeros((GRID_SIZE, GRID_SIZE))
     corner[0, 0], corner[1, 1] = 3.0, 1.0
     assert peak_centroid(corner) == pytest.approx((0.25, 0.25))
+    assert peak_centroid(corner[::-1, ::-1]) == pytest.approx((GRID_SIZE - 1.25, GRID_SIZE - 1.25))
     # Between two cells, the pixel lies between their centres.
     np.testing.assert_allclose(cell_centre_pixel((3.0, 4.5), 128, 128),
                                (cell_centre_pixel((3, 4), 128, 128) + cell_centre_pixel((3, 5), 128, 128)) / 2)
