@@ -28,8 +28,9 @@ class OraclePredictor(GoalPredictor):
 
 @register_goal_predictor("oracle-cell")
 class OracleCellPredictor(GoalPredictor):
-    """T(cell of the true target): the best a grid head (P = T(argmax cell), Eq. 11) can do,
-    since a cell's centre may lie more than 8 cm from a bin centre inside it."""
+    """T(cell of the true target): the best a grid head read by Eq. 11 (P = T(argmax cell)) can
+    do, since a cell's centre may lie more than 8 cm from a bin centre inside it. A head read at
+    its peak centroid (C-peak) is not bound by it."""
 
     def __init__(self, grid_size: int = 8):
         self.grid_size = grid_size
