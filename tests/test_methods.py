@@ -13,7 +13,7 @@ from learned.goal_predictor import available_goal_predictors, make_goal_predicto
 from learned.maml import InnerLoopConfig
 from learned.meta_method import SupportLabels, build_model, method_names
 from learned.task_data import MetaBatch
-from learned.train import meta_loss
+from learned.train import PEAK_HEAD, meta_loss
 from stack.cli_make_demos import main as make_demos
 
 R = 32
@@ -122,7 +122,9 @@ def test_each_method_trains_evaluates_and_predicts_from_its_checkpoint(method, t
     assert len(results) == 6 and all(np.isfinite(r.error_m) for r in results)
     assert eval_main(["--checkpoint", str(out), "--data", str(tiny_split), "--domain", domain,
                       "--json", str(tmp_path / "e.json")]) == 0
-    assert set(json.loads((tmp_path / "e.json").read_text())["success"]) == set(model.output_heads)
+    # A grid head is scored twice: C (Eq. 11) and PEAK_HEAD.
+    scored = set(model.output_heads) | ({PEAK_HEAD} if "C" in model.output_heads else set())
+    assert set(json.loads((tmp_path / "e.json").read_text())["success"]) == scored
 
 
 def test_method_options_that_do_not_apply_are_refused(tiny_split, tmp_path, capsys):
