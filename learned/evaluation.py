@@ -35,7 +35,6 @@ def evaluation_pairs(dataset: DemoDataset) -> list[tuple[int, int]]:
     return pairs
 
 
-
 def spread_pairs(pairs: list[tuple[int, int]], task_ids: np.ndarray, stride: int) -> list[tuple[int, int]]:
     """Every `stride`-th pair of each task, the first one moving on by one from task to task.
     A plain pairs[::stride] would not do: test2's 20 copies of a demo cycle through its 6
@@ -52,6 +51,7 @@ def spread_pairs(pairs: list[tuple[int, int]], task_ids: np.ndarray, stride: int
             chosen.append((support, query))
         position[task] = position.get(task, 0) + 1
     return chosen
+
 
 @dataclasses.dataclass
 class PairResult:

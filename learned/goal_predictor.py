@@ -10,6 +10,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import importlib
+import inspect
 from collections.abc import Callable
 
 import numpy as np
@@ -99,7 +100,7 @@ def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
             factory = getattr(importlib.import_module(module_name), class_name)
         except (ImportError, AttributeError) as error:
             raise ValueError(f"cannot load goal predictor '{name}': {error}") from None
-        predictor = factory(**kwargs)
+        predictor = _construct(name, factory, kwargs)
         if not isinstance(predictor, GoalPredictor):
             raise ValueError(f"'{name}' is not a GoalPredictor")
         return predictor
@@ -107,7 +108,19 @@ def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
         raise ValueError(
             f"unknown goal predictor '{name}'; known: {', '.join(sorted(_REGISTRY))}"
         )
-    return _REGISTRY[name](**kwargs)
+    return _construct(name, _REGISTRY[name], kwargs)
+
+
+def _construct(name: str, factory, kwargs: dict) -> GoalPredictor:
+    """factory(**kwargs), with options it does not take (--head or --checkpoint for a predictor
+    that has none) as one clear error instead of a TypeError."""
+    try:
+        inspect.signature(factory).bind(**kwargs)
+    except TypeError:
+        options = [p for p in inspect.signature(factory).parameters if p != "self"]
+        raise ValueError(f"goal predictor '{name}' takes no option {', '.join(sorted(kwargs))} "
+                         f"(its options: {', '.join(options) or 'none'})") from None
+    return factory(**kwargs)
 
 
 def _import_builtin_predictors() -> None:

@@ -150,4 +150,3 @@ def peak_centroid_goal(cell_weights: torch.Tensor | np.ndarray, calibration: Cam
     8 cm from the bin's (docs/learning_notes.md, session 9)."""
     weights = np.asarray(cell_weights)
     return cell_to_world(peak_centroid(weights), calibration, BIN_TOP_HEIGHT, weights.shape[-1])
-

@@ -22,8 +22,8 @@ def main(argv=None) -> int:
     parser.add_argument("--limit", type=int, help="evaluate only the first N pairs")
     parser.add_argument("--checkpoint", type=Path, help="for learned predictors")
     parser.add_argument("--head", choices=("F", "C", "C-peak"),
-                        help="which head predicts (an MLMA model's F or C; C-peak: a grid read at its peak centroid, not "
-                             "Eq. 11's argmax cell centre, for MLMA-DAML++ and hue-histogram)")
+                        help="which head predicts (a meta-learned model's F or C; C-peak: a grid head or hue-histogram "
+                             "read at its peak centroid, not Eq. 11's argmax cell centre)")
     parser.add_argument("--json", type=Path, help="write the summary and every pair here")
     args = parser.parse_args(argv)
     try:

@@ -86,8 +86,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="use this stored demo (its task sets the target bin of every sampled scene)")
     parser.add_argument("--checkpoint", type=Path, help="checkpoint of a learned predictor")
     parser.add_argument("--head", choices=("F", "C", "C-peak"),
-                        help="which head predicts (an MLMA model's F or C; C-peak: a grid read at its peak centroid, not "
-                             "Eq. 11's argmax cell centre, for MLMA-DAML++ and hue-histogram)")
+                        help="which head predicts (a meta-learned model's F or C; C-peak: a grid head or hue-histogram "
+                             "read at its peak centroid, not Eq. 11's argmax cell centre)")
     parser.add_argument("--list-predictors", action="store_true")
     return parser.parse_args(argv)
 

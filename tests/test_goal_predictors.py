@@ -24,6 +24,13 @@ def test_registry_lists_the_first_entries():
     assert {"oracle", "oracle-cell", "random", "hue-histogram"} <= set(available_goal_predictors())
 
 
+def test_an_option_a_predictor_does_not_take_is_one_clear_error():
+    with pytest.raises(ValueError, match="'oracle' takes no option head"):
+        make_goal_predictor("oracle", head="C-peak")
+    with pytest.raises(ValueError, match="its options: .*head"):
+        make_goal_predictor("hue-histogram", checkpoint="runs/x")
+
+
 def test_oracle_returns_the_privileged_target():
     prediction = make_goal_predictor("oracle").predict(_query(privileged_target_W=np.array([0.5, 0.1, 0.08])))
     np.testing.assert_allclose(prediction.position_W, [0.5, 0.1, 0.08])
