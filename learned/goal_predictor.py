@@ -114,10 +114,11 @@ def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
 def _construct(name: str, factory, kwargs: dict) -> GoalPredictor:
     """factory(**kwargs), with options it does not take (--head or --checkpoint for a predictor
     that has none) as one clear error instead of a TypeError."""
+    signature = inspect.signature(factory)
     try:
-        inspect.signature(factory).bind(**kwargs)
+        signature.bind(**kwargs)
     except TypeError:
-        options = [p for p in inspect.signature(factory).parameters if p != "self"]
+        options = [p for p in signature.parameters if p != "self"]
         raise ValueError(f"goal predictor '{name}' takes no option {', '.join(sorted(kwargs))} "
                          f"(its options: {', '.join(options) or 'none'})") from None
     return factory(**kwargs)

@@ -13,7 +13,7 @@ from learned.goal_predictor import Demonstration, GoalPrediction, GoalPredictor,
 from learned.layers import colour_appeared, demo_noise_sigma, descriptor_frames, hue_histogram
 from learned.mlma_daml import FEATURE_STRIDE, MlmaConfig
 from learned.task_data import to_images
-from learned.train import PEAK_HEAD, grid_goal, peak_centroid_goal
+from learned.train import GRID_READINGS, PEAK_HEAD, grid_softmax
 from perception.calibration import CameraCalibration
 
 
@@ -24,7 +24,7 @@ class HueHistogramMatch(GoalPredictor):
     def __init__(self, bins: int = MlmaConfig.hue_bins, prior_weight: float = 10.0, grid_size: int = 8,
                  resolution: int = MlmaConfig.resolution, saturation_floor: float = MlmaConfig.hue_saturation_floor,
                  head: str = "C"):
-        if head not in ("C", PEAK_HEAD):
+        if head not in GRID_READINGS:
             raise ValueError(f"hue-histogram reads its grid as C (Eq. 11's argmax cell) or {PEAK_HEAD}, not '{head}'")
         self.bins, self.prior_weight, self.grid_size = bins, prior_weight, grid_size
         # C-peak: the peak centroid of the overlaps themselves (non-negative), as MLMA-DAML++'s
@@ -60,7 +60,6 @@ class HueHistogramMatch(GoalPredictor):
         overlap = (histogram * self._target[:, None, None]).sum(dim=0)
         scores = nn.functional.adaptive_avg_pool2d(overlap[None, None], self.grid_size)[0, 0]
         height, width = query.rgb.shape[:2]
-        goal = peak_centroid_goal if self.head == PEAK_HEAD else grid_goal
-        position = goal(scores, CameraCalibration(query.K, query.X_WC, width, height))
-        heatmap = torch.softmax(scores.flatten(), 0).reshape(scores.shape).numpy()
+        position = GRID_READINGS[self.head](scores, CameraCalibration(query.K, query.X_WC, width, height))
+        heatmap = grid_softmax(scores).numpy()
         return GoalPrediction(np.asarray(position, dtype=float), head="hue-histogram", heatmap=heatmap)

@@ -25,7 +25,7 @@ from learned.goal_predictor import (
 from learned.maml import call
 from learned.meta_method import SupportLabels, method_names
 from learned.task_data import to_images
-from learned.train import PEAK_HEAD, adapt_to_demo, grid_goal, grid_softmax, peak_centroid_goal, pick_device
+from learned.train import GRID_READINGS, PEAK_HEAD, adapt_to_demo, grid_softmax, pick_device
 from perception.calibration import CameraCalibration
 
 SHIPPED_CHECKPOINTS = {"mlma-daml++": Path(__file__).parent / "checkpoints" / "mlma_daml_pp"}
@@ -92,8 +92,8 @@ class MetaPredictor(GoalPredictor):
         if self.head == "F":
             return GoalPrediction(outputs["position"][0].cpu().numpy().astype(float), head="F", heatmap=heatmap)
         height, width = query.rgb.shape[:2]
-        goal = peak_centroid_goal if self.head == PEAK_HEAD else grid_goal
-        return GoalPrediction(goal(heatmap, CameraCalibration(query.K, query.X_WC, width, height)), head=self.head, heatmap=heatmap)
+        goal = GRID_READINGS[self.head](heatmap, CameraCalibration(query.K, query.X_WC, width, height))
+        return GoalPrediction(goal, head=self.head, heatmap=heatmap)
 
 
 def _register_every_method() -> None:

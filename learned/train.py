@@ -150,3 +150,7 @@ def peak_centroid_goal(cell_weights: torch.Tensor | np.ndarray, calibration: Cam
     8 cm from the bin's (docs/learning_notes.md, session 9)."""
     weights = np.asarray(cell_weights)
     return cell_to_world(peak_centroid(weights), calibration, BIN_TOP_HEIGHT, weights.shape[-1])
+
+
+# How a predictor's head name reads an M x M grid of non-negative cell scores into a goal.
+GRID_READINGS = {"C": grid_goal, PEAK_HEAD: peak_centroid_goal}

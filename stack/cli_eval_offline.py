@@ -12,7 +12,7 @@ from pathlib import Path
 import stack.predictors  # noqa: F401  (registers the perception-based predictors)
 from learned.dataset import DatasetError, open_dataset
 from learned.evaluation import evaluate_offline
-from stack.cli_pick_to_bin import predictor_from_args, wilson_interval
+from stack.cli_pick_to_bin import add_predictor_options, predictor_from_args, wilson_interval
 
 
 def main(argv=None) -> int:
@@ -20,10 +20,7 @@ def main(argv=None) -> int:
     parser.add_argument("--predictor", required=True)
     parser.add_argument("--data", type=Path, required=True)
     parser.add_argument("--limit", type=int, help="evaluate only the first N pairs")
-    parser.add_argument("--checkpoint", type=Path, help="for learned predictors")
-    parser.add_argument("--head", choices=("F", "C", "C-peak"),
-                        help="which head predicts (a meta-learned model's F or C; C-peak: a grid head or hue-histogram "
-                             "read at its peak centroid, not Eq. 11's argmax cell centre)")
+    add_predictor_options(parser)
     parser.add_argument("--json", type=Path, help="write the summary and every pair here")
     args = parser.parse_args(argv)
     try:

@@ -54,6 +54,15 @@ def summarize(results: list[EpisodeResult]) -> dict:
     }
 
 
+def add_predictor_options(parser: argparse.ArgumentParser) -> None:
+    """--checkpoint and --head, which predictor_from_args passes on."""
+    parser.add_argument("--checkpoint", type=Path, help="checkpoint of a learned predictor")
+    # Literal names: learned.train (GRID_READINGS) would import torch before --help.
+    parser.add_argument("--head", choices=("F", "C", "C-peak"),
+                        help="which head predicts (a meta-learned model's F or C; C-peak: a grid head or hue-histogram "
+                             "read at its peak centroid, not Eq. 11's argmax cell centre)")
+
+
 def predictor_from_args(args) -> GoalPredictor:
     """The predictor named by --predictor, with --checkpoint and --head when given."""
     kwargs = {"checkpoint": args.checkpoint} if args.checkpoint else {}
@@ -84,10 +93,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--noise", choices=AUGMENTATIONS, help="corrupt the demo as test2 does")
     parser.add_argument("--demo", metavar="FILE.h5:INDEX",
                         help="use this stored demo (its task sets the target bin of every sampled scene)")
-    parser.add_argument("--checkpoint", type=Path, help="checkpoint of a learned predictor")
-    parser.add_argument("--head", choices=("F", "C", "C-peak"),
-                        help="which head predicts (a meta-learned model's F or C; C-peak: a grid head or hue-histogram "
-                             "read at its peak centroid, not Eq. 11's argmax cell centre)")
+    add_predictor_options(parser)
     parser.add_argument("--list-predictors", action="store_true")
     return parser.parse_args(argv)
 

@@ -8,11 +8,11 @@ import pytest
 from learned.dataset import DatasetError, open_dataset
 from learned.evaluation import evaluate_offline, evaluation_pairs, spread_pairs
 from learned.goal_predictor import make_goal_predictor
+from perception.augment import augmentation_of_test2_copy
 from perception.calibration import CameraCalibration
 from perception.grid import world_to_cell
 from planner.grasp import grasp_height
 from conftest import DEMO_RESOLUTION as RESOLUTION
-from perception.augment import augmentation_of_test2_copy
 from stack.cli_make_demos import main as make_demos
 from stack.demo_dataset import DEFAULT_SPLITS, task_appearance
 from stack.tasks import hue_distance, is_held_out_hue
@@ -86,7 +86,6 @@ def test_test2_is_test1_with_twenty_augmented_supports(test2_file, test1_file):
         assert not np.array_equal(plain.episode(0)["human_frames"], augmented.episode(0)["human_frames"])
 
 
-
 def test_a_strided_test2_scores_every_corruption_in_its_share():
     # test2's layout: per task, 20 support copies (kinds in turn) paired with one query.
     tasks, copies = 8, 20
@@ -99,6 +98,7 @@ def test_a_strided_test2_scores_every_corruption_in_its_share():
     full_counts = collections.Counter(kind[s] for s, _ in pairs)
     assert collections.Counter(kind[s] for s, _ in subset) == {k: n // 4 for k, n in full_counts.items()}
     assert spread_pairs(pairs, task_ids, 1) == pairs
+
 
 def test_interrupted_run_resumes_without_redoing_parts(tmp_path, monkeypatch):
     import stack.demo_dataset
