@@ -53,6 +53,8 @@ ABLATION_ROWS = (
     TableRow("mlma-daml++c_n7_d0.5", "mlma-daml++c", ("--n", "7", "--d", "0.5")),
     # Without the hue histogram in F_k (RGB only): what the colour encoding contributes.
     TableRow("mlma-daml++_n3_d0.5_rgb", "mlma-daml++", ("--n", "3", "--d", "0.5", "--model-option", "hue_bins=0")),
+    # The CL head trained with the paper's squared error ||O_CL - m||^2 instead of our cross-entropy.
+    TableRow("mlma-daml++_n3_d0.5_mse", "mlma-daml++", ("--n", "3", "--d", "0.5", "--model-option", "cl_loss=mse")),
     TableRow("daml-dagger", "daml-dagger"),
     TableRow("daml-star", "daml-star"),
 )
