@@ -117,10 +117,12 @@ def _construct(name: str, factory, kwargs: dict) -> GoalPredictor:
     signature = inspect.signature(factory)
     try:
         signature.bind(**kwargs)
-    except TypeError:
-        options = [p for p in signature.parameters if p != "self"]
-        raise ValueError(f"goal predictor '{name}' takes no option {', '.join(sorted(kwargs))} "
-                         f"(its options: {', '.join(options) or 'none'})") from None
+    except TypeError as error:
+        refused = sorted(set(kwargs) - set(signature.parameters))
+        if not refused:  # every option is known; the call fails for another reason
+            raise ValueError(f"goal predictor '{name}': {error}") from None
+        raise ValueError(f"goal predictor '{name}' takes no option {', '.join(refused)} "
+                         f"(its options: {', '.join(signature.parameters) or 'none'})") from None
     return factory(**kwargs)
 
 
