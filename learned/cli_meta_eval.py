@@ -99,11 +99,12 @@ def table_markdown(rows: dict[str, dict], runs: Path) -> str:
             for head, rates in sorted(row["splits"].get(split, {}).items()):
                 lines.append(f"| {name} | {n} | {d} | {head} | {cell(rates)} |")
         lines.append("")
-    lines += ["Runs (label: method, seeds, iterations x batch, data):", ""]
+    lines += ["Runs (label: method, seeds, iterations x batch, inner step size, input size, channels):", ""]
     for label, row in rows.items():
-        train = row["train"]
+        train, model = row["train"], row["model"]
         lines.append(f"- `{label}`: {row['method']}, seeds {sorted(row['seeds'])}, "
-                     f"{train['iterations']} x {train['batch']}, inner lr {train['inner']['step_size']}")
+                     f"{train['iterations']} x {train['batch']}, inner lr {train['inner']['step_size']}, "
+                     f"{model['resolution']} px, {model['channels']} channels")
     lines += ["", TABLE_END]
     return "\n".join(lines)
 

@@ -150,6 +150,7 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
     assert "kept text" in text and TABLE_BEGIN in text and (tmp_path / "t.png").stat().st_size > 0
     assert "| mlma-daml++ | 3 | 0.5 | C |" in text and "(2 seeds)" in text
     assert text.index("| daml |") < text.index("| mlma-daml++ |")  # the table's row order, not the alphabet
+    assert " px, 8 channels" in text  # each run's input size and width, so tables of two sizes are told apart
     # Rerunning skips finished runs and evaluations and rewrites the block in place.
     assert table_runs(argv) == 0
     assert meta_eval(["--table", str(runs), "--markdown", str(results), "--png", str(tmp_path / "t.png")]) == 0
