@@ -49,19 +49,23 @@ def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=No
 
 
 def gather(runs: Path) -> dict[str, dict]:
-    """label -> {"method", "heads", "seeds", split -> head -> [rates]} from the runs' eval files."""
+    """label -> {"method", "model", "train", "seeds", "splits": split -> head -> [rates]} from
+    the runs' eval files. A run still training (no eval file yet) is left out, so "seeds" names
+    only the runs the cells count."""
     rows: dict[str, dict] = {}
     for config_path in sorted(runs.glob("*/seed*/config.json")):
         directory = config_path.parent
+        evals = {split: directory / f"eval_{split}.json" for split, _ in TABLES}
+        evals = {split: path for split, path in evals.items() if path.is_file()}
+        if not evals:
+            continue
         config = json.loads(config_path.read_text())
         row = rows.setdefault(directory.parent.name, {"method": config["method"], "model": config["model"],
                                                       "train": config["train"], "seeds": [], "splits": {}})
         row["seeds"].append(int(directory.name.removeprefix("seed")))
-        for split, _ in TABLES:
-            path = directory / f"eval_{split}.json"
-            if path.is_file():
-                for head, rate in json.loads(path.read_text())["success"].items():
-                    row["splits"].setdefault(split, {}).setdefault(head, []).append(rate)
+        for split, path in evals.items():
+            for head, rate in json.loads(path.read_text())["success"].items():
+                row["splits"].setdefault(split, {}).setdefault(head, []).append(rate)
     order = {row.label: index for index, row in enumerate(TABLE_ROWS)}
     return dict(sorted(rows.items(), key=lambda item: (order.get(item[0], len(order)), item[0])))
 
@@ -103,7 +107,7 @@ def table_markdown(rows: dict[str, dict], runs: Path) -> str:
     for label, row in rows.items():
         train, model = row["train"], row["model"]
         lines.append(f"- `{label}`: {row['method']}, seeds {sorted(row['seeds'])}, "
-                     f"{train['iterations']} x {train['batch']}, inner lr {train['inner']['step_size']}, "
+                     f"{train['iterations']} x {train['batch']}, inner step size {train['inner']['step_size']}, "
                      f"{model['resolution']} px, {model['channels']} channels")
     lines += ["", TABLE_END]
     return "\n".join(lines)

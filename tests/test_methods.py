@@ -143,6 +143,9 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
             "--config", "--iterations", "2", "--batch", "2", "--channels", "8", "--save-every", "1"]
     assert table_runs(argv) == 0
     assert json.loads((runs / "daml/seed1/eval_test1.json").read_text())["success"].keys() == {"F"}
+    # A run that has not finished (a config, no eval yet) is not listed among the seeds.
+    (runs / "daml/seed2").mkdir()
+    (runs / "daml/seed2/config.json").write_text((runs / "daml/seed1/config.json").read_text())
     results = tmp_path / "results.md"
     results.write_text("# Results\n\nkept text\n")
     assert meta_eval(["--table", str(runs), "--markdown", str(results), "--png", str(tmp_path / "t.png")]) == 0
@@ -150,6 +153,7 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
     assert "kept text" in text and TABLE_BEGIN in text and (tmp_path / "t.png").stat().st_size > 0
     assert "| mlma-daml++ | 3 | 0.5 | C |" in text and "(2 seeds)" in text
     assert text.index("| daml |") < text.index("| mlma-daml++ |")  # the table's row order, not the alphabet
+    assert "`daml`: daml, seeds [0, 1]," in text
     assert " px, 8 channels" in text  # each run's input size and width, so tables of two sizes are told apart
     # Rerunning skips finished runs and evaluations and rewrites the block in place.
     assert table_runs(argv) == 0
