@@ -113,6 +113,8 @@ def _run(commands: list[list[str]], log: Path) -> int:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("a") as stream:
+        if log.stat().st_size and log.read_bytes()[-1:] != b"\n":
+            stream.write("\n")  # an interrupted run's progress bar left its line open
         for command in commands:
             stream.write("$ " + " ".join(command) + "\n")
             stream.flush()

@@ -2,6 +2,7 @@
 keeps its paper's defining parts (learned loss, bias transformation, hinge loss, ...)."""
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -159,3 +160,12 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
     assert table_runs(argv) == 0
     assert meta_eval(["--table", str(runs), "--markdown", str(results), "--png", str(tmp_path / "t.png")]) == 0
     assert results.read_text().count(TABLE_BEGIN) == 1
+
+
+def test_table_runs_log_starts_each_command_on_its_own_line(tmp_path):
+    from learned.table_runs import _run
+
+    log = tmp_path / "seed0.log"
+    log.write_text("mlma-daml:  55%|#####     | 555/1000\r")  # a run killed mid progress bar
+    assert _run([[sys.executable, "-c", "pass"]], log) == 0
+    assert log.read_bytes().split(b"\n")[-2].startswith(b"$ ")  # not joined to the bar by its "\r"
