@@ -147,7 +147,7 @@ def outer_loss(outputs: dict, place_W: torch.Tensor, cell_index: torch.Tensor, c
     """L_FCL + L_CL (the paper's Eq. 8), each term only where the model has that head.
     cl_loss "mse" is the paper's ||O_CL - m||^2; "cross_entropy" is the default (Ravens'
     place loss), about 5 points higher on human demos in the 64 px table config
-    (docs/results.md, the cl_loss=mse row); level at 128 px on seed 0 (docs/results_128px.md)."""
+    (docs/results.md, the cl_loss=mse row); level at 128 px on seeds 0 and 1 (docs/results_128px.md)."""
     loss = place_W.new_zeros(())
     if "position" in outputs:
         loss = loss + ((outputs["position"] - place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
