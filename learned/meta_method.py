@@ -146,8 +146,8 @@ def _import_methods() -> None:
 def outer_loss(outputs: dict, place_W: torch.Tensor, cell_index: torch.Tensor, cl_loss: str = "cross_entropy") -> torch.Tensor:
     """L_FCL + L_CL (the paper's Eq. 8), each term only where the model has that head.
     cl_loss "mse" is the paper's ||O_CL - m||^2; "cross_entropy" is the default (Ravens'
-    place loss), about 5 points higher on human demos in the 64 px table config
-    (docs/results.md, the cl_loss=mse row); level at 128 px on seeds 0 and 1 (docs/results_128px.md)."""
+    place loss), about 5 points higher on human demos at 64 px (docs/results_64px.md, the
+    cl_loss=mse row); level at 128 px, the table config (docs/results.md)."""
     loss = place_W.new_zeros(())
     if "position" in outputs:
         loss = loss + ((outputs["position"] - place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()

@@ -1,8 +1,8 @@
 """The runs behind the paper's Tables I-III, trained and evaluated in one resumable command.
 
-    python -m learned.table_runs --runs runs/table --train data64/train.h5 \
-        --val data64/val.h5 --val-robot data64/val3.h5 \
-        --test1 data64/test1.h5 --test2 data64/test2.h5 --test3 data64/test3.h5 --jobs 2
+    python -m learned.table_runs --runs runs/table128 --train data128/train.h5 \
+        --val data128/val.h5 --val-robot data128/val3.h5 \
+        --test1 data128/test1.h5 --test2 data128/test2.h5 --test3 data128/test3.h5 --jobs 2
 
 Each row of TABLE_ROWS is trained for seeds 0, 1, 2 with the CPU table config (below) into
 RUNS/<row>/seed<k>; a finished run is skipped, an interrupted one resumed; then each run's
@@ -60,9 +60,10 @@ ABLATION_ROWS = (
 )
 TABLE_ROWS = MAIN_ROWS + ABLATION_ROWS
 
-# The CPU table config: 64 px, 32 channels, batch 8, about 8 minutes a run on one core, so that
-# two runs share the 2 cores and the tables' runs fit in hours, not days. 1000 iterations:
-# MLMA-DAML++'s validation levels there (docs/configs.md, section 1).
+# The CPU table config, on 128 px data: 32 channels, batch 8, 12-20 minutes a run on one core
+# for most rows (the n = 7 rows take 55), so that two runs share the 2 cores and the tables fit
+# in sessions, not weeks. 1000 iterations: MLMA-DAML++'s validation levels there (docs/configs.md,
+# section 1).
 CPU_TABLE_CONFIG = ("--iterations", "1000", "--batch", "8", "--save-every", "100", "--channels", "32")
 
 
