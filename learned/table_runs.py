@@ -6,8 +6,8 @@
 
 Each row of TABLE_ROWS is trained for seeds 0, 1, 2 with the CPU table config (below) into
 RUNS/<row>/seed<k>; a finished run is skipped, an interrupted one resumed; then each run's
-RUN/best (the best validation checkpoint) is scored on every test split into
-RUNS/<row>/seed<k>/eval_<split>.json. `meta-eval --table RUNS` turns those into the tables.
+final weights are scored on every test split into RUNS/<row>/seed<k>/eval_<split>.json.
+`meta-eval --table RUNS` turns those into the tables.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+from learned.checkpoint import WEIGHTS_FILE
 
 SEEDS = (0, 1, 2)
 
@@ -95,15 +97,27 @@ def train_command(row: TableRow, seed: int, args) -> list[str]:
     return command + (["--val", str(val)] if val else [])
 
 
+def evaluated_checkpoint(eval_json: Path) -> Path | None:
+    try:
+        return Path(json.loads(eval_json.read_text())["checkpoint"]).resolve()
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # unreadable: evaluate again
+
+
 def eval_commands(row: TableRow, seed: int, args) -> list[list[str]]:
     directory = run_directory(args.runs, row, seed)
-    checkpoint = directory / "best" if (directory / "best").is_dir() else directory
+    # The paper's protocol: train the set number of iterations, then test the final weights.
+    # RUN/best, chosen on 64 validation pairs, read steps 100-300 whose regression heads had
+    # not learned yet (docs/learning_notes.md, session 15); it stays for users, not the tables.
+    checkpoint = directory
     commands = []
     for split in ("test1", "test2", "test3"):
         data = getattr(args, split)
         out = directory / f"eval_{split}.json"
-        if data is None or out.is_file() or (row.method == "mil" and split != "test3"):
+        if data is None or (row.method == "mil" and split != "test3"):
             continue  # MIL's inner loss needs a demo's actions: only test3's robot demos have them
+        if out.is_file() and evaluated_checkpoint(out) == checkpoint.resolve():
+            continue  # an evaluation of another checkpoint (an earlier RUN/best) is done again
         stride = ["--stride", str(TEST2_STRIDE)] if split == "test2" else []
         commands.append([sys.executable, "-m", "learned.cli_meta_eval", "--checkpoint", str(checkpoint),
                          "--data", str(data), "--json", str(out), *stride])
@@ -151,6 +165,10 @@ def main(argv=None) -> int:
         directory = run_directory(args.runs, row, seed)
         if directory.is_dir() and not (directory / "config.json").is_file():
             shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
+        if finished(directory) and not (directory / WEIGHTS_FILE).is_file():
+            print(f"{row.label} seed {seed}: {directory} finished training but holds no {WEIGHTS_FILE} (a record "
+                  "copied without weights?); delete it to train it again", file=sys.stderr, flush=True)
+            return 1
         commands = [] if finished(directory) else [train_command(row, seed, args)]
         code = _run(commands, directory.parent / f"seed{seed}.log")
         if code == 0:

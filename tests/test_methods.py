@@ -3,6 +3,7 @@ keeps its paper's defining parts (learned loss, bias transformation, hinge loss,
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -133,7 +134,7 @@ def test_method_options_that_do_not_apply_are_refused(tiny_split, tmp_path, caps
     assert "--n applies to the MLMA methods" in capsys.readouterr().err
 
 
-def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split, tmp_path):
+def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split, tmp_path, capsys):
     from learned.cli_meta_eval import TABLE_BEGIN
     from learned.cli_meta_eval import main as meta_eval
     from learned.table_runs import main as table_runs
@@ -157,9 +158,23 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
     assert "`daml`: daml, seeds [0, 1]," in text
     assert " px, 8 channels" in text  # each run's input size and width, so tables of two sizes are told apart
     # Rerunning skips finished runs and evaluations and rewrites the block in place.
+    evaluation = runs / "daml/seed0/eval_test1.json"
+    written = evaluation.stat().st_mtime_ns
     assert table_runs(argv) == 0
+    assert evaluation.stat().st_mtime_ns == written
     assert meta_eval(["--table", str(runs), "--markdown", str(results), "--png", str(tmp_path / "t.png")]) == 0
     assert results.read_text().count(TABLE_BEGIN) == 1
+    # The tables read each run's final weights, not RUN/best; an evaluation of another
+    # checkpoint (an earlier table's RUN/best) is done again.
+    assert Path(json.loads(evaluation.read_text())["checkpoint"]) == runs / "daml/seed0"
+    evaluation.write_text(json.dumps({**json.loads(evaluation.read_text()), "checkpoint": str(runs / "daml/seed0/best")}))
+    assert table_runs(argv) == 0
+    assert Path(json.loads(evaluation.read_text())["checkpoint"]) == runs / "daml/seed0"
+    # A finished run without its weights (a record copied without them) is refused, clearly.
+    (runs / "daml/seed1/model.safetensors").unlink()
+    capsys.readouterr()
+    assert table_runs(argv) == 1
+    assert "holds no model.safetensors" in capsys.readouterr().err
 
 
 def test_table_runs_log_starts_each_command_on_its_own_line(tmp_path):
