@@ -49,7 +49,7 @@ def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=No
 
 
 def gather(runs: Path) -> dict[str, dict]:
-    """label -> {"method", "model", "train", "seeds", "splits": split -> head -> [rates]} from
+    """label -> {"method", "model", "train", "seeds", "splits": split -> head -> [rates], "read_at"} from
     the runs' eval files. A run still training (no eval file yet) is left out, so "seeds" names
     only the runs the cells count."""
     rows: dict[str, dict] = {}
@@ -61,10 +61,13 @@ def gather(runs: Path) -> dict[str, dict]:
             continue
         config = json.loads(config_path.read_text())
         row = rows.setdefault(directory.parent.name, {"method": config["method"], "model": config["model"],
-                                                      "train": config["train"], "seeds": [], "splits": {}})
+                                                      "train": config["train"], "seeds": [], "splits": {}, "read_at": set()})
         row["seeds"].append(int(directory.name.removeprefix("seed")))
         for split, path in evals.items():
-            for head, rate in json.loads(path.read_text())["success"].items():
+            evaluation = json.loads(path.read_text())
+            # Until session 15 the tables read RUN/best; say which weights each row's cells read.
+            row["read_at"].add("RUN/best" if Path(evaluation["checkpoint"]).name == "best" else "final weights")
+            for head, rate in evaluation["success"].items():
                 row["splits"].setdefault(split, {}).setdefault(head, []).append(rate)
     order = {row.label: index for index, row in enumerate(TABLE_ROWS)}
     return dict(sorted(rows.items(), key=lambda item: (order.get(item[0], len(order)), item[0])))
@@ -103,12 +106,12 @@ def table_markdown(rows: dict[str, dict], runs: Path) -> str:
             for head, rates in sorted(row["splits"].get(split, {}).items()):
                 lines.append(f"| {name} | {n} | {d} | {head} | {cell(rates)} |")
         lines.append("")
-    lines += ["Runs (label: method, seeds, iterations x batch, inner step size, input size, channels):", ""]
+    lines += ["Runs (label: method, seeds, iterations x batch, inner step size, input size, channels, the weights read):", ""]
     for label, row in rows.items():
         train, model = row["train"], row["model"]
         lines.append(f"- `{label}`: {row['method']}, seeds {sorted(row['seeds'])}, "
                      f"{train['iterations']} x {train['batch']}, inner step size {train['inner']['step_size']}, "
-                     f"{model['resolution']} px, {model['channels']} channels")
+                     f"{model['resolution']} px, {model['channels']} channels, {' and '.join(sorted(row['read_at']))}")
     lines += ["", TABLE_END]
     return "\n".join(lines)
 

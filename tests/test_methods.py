@@ -156,7 +156,7 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
     assert "| mlma-daml++ | 3 | 0.5 | C |" in text and "(2 seeds)" in text
     assert text.index("| daml |") < text.index("| mlma-daml++ |")  # the table's row order, not the alphabet
     assert "`daml`: daml, seeds [0, 1]," in text
-    assert " px, 8 channels" in text  # each run's input size and width, so tables of two sizes are told apart
+    assert " px, 8 channels, final weights" in text  # input size, width and the weights read: tables told apart
     # Rerunning skips finished runs and evaluations and rewrites the block in place.
     evaluation = runs / "daml/seed0/eval_test1.json"
     written = evaluation.stat().st_mtime_ns
