@@ -165,11 +165,12 @@ def main(argv=None) -> int:
         directory = run_directory(args.runs, row, seed)
         if directory.is_dir() and not (directory / "config.json").is_file():
             shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
-        if finished(directory) and not (directory / WEIGHTS_FILE).is_file():
+        trained = finished(directory)
+        if trained and not (directory / WEIGHTS_FILE).is_file():
             print(f"{row.label} seed {seed}: {directory} finished training but holds no {WEIGHTS_FILE} (a record "
                   "copied without weights?); delete it to train it again", file=sys.stderr, flush=True)
             return 1
-        commands = [] if finished(directory) else [train_command(row, seed, args)]
+        commands = [] if trained else [train_command(row, seed, args)]
         code = _run(commands, directory.parent / f"seed{seed}.log")
         if code == 0:
             code = _run(eval_commands(row, seed, args), directory.parent / f"seed{seed}.log")
