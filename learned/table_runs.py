@@ -166,9 +166,10 @@ def main(argv=None) -> int:
         if directory.is_dir() and not (directory / "config.json").is_file():
             shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
         trained = finished(directory)
-        if trained and not (directory / WEIGHTS_FILE).is_file():
-            print(f"{row.label} seed {seed}: {directory} finished training but holds no {WEIGHTS_FILE} (a record "
-                  "copied without weights?); delete it to train it again", file=sys.stderr, flush=True)
+        # A record copied back without weights counts as done while its evaluations are current.
+        if trained and not (directory / WEIGHTS_FILE).is_file() and eval_commands(row, seed, args):
+            print(f"{row.label} seed {seed}: {directory} finished training but holds no {WEIGHTS_FILE} to evaluate "
+                  "(a record copied without weights?); delete it to train it again", file=sys.stderr, flush=True)
             return 1
         commands = [] if trained else [train_command(row, seed, args)]
         code = _run(commands, directory.parent / f"seed{seed}.log")

@@ -170,11 +170,15 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
     evaluation.write_text(json.dumps({**json.loads(evaluation.read_text()), "checkpoint": str(runs / "daml/seed0/best")}))
     assert table_runs(argv) == 0
     assert Path(json.loads(evaluation.read_text())["checkpoint"]) == runs / "daml/seed0"
-    # A finished run without its weights (a record copied without them) is refused, clearly.
+    # A record copied back without its weights counts as done while its evaluations are
+    # current; one that needs evaluating again is refused, clearly.
     (runs / "daml/seed1/model.safetensors").unlink()
+    assert table_runs(argv) == 0
+    stale = runs / "daml/seed1/eval_test1.json"
+    stale.write_text(json.dumps({**json.loads(stale.read_text()), "checkpoint": str(runs / "daml/seed1/best")}))
     capsys.readouterr()
     assert table_runs(argv) == 1
-    assert "holds no model.safetensors" in capsys.readouterr().err
+    assert "holds no model.safetensors to evaluate" in capsys.readouterr().err
 
 
 def test_table_runs_log_starts_each_command_on_its_own_line(tmp_path):
