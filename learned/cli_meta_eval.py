@@ -1,7 +1,7 @@
 """`meta-eval`: a checkpoint's offline success on a split, or the paper's Tables I-III.
 
     meta-eval --checkpoint runs/pp/best --data test1.h5 --json out/eval.json
-    meta-eval --table runs/table128 --markdown docs/results.md --png docs/tables.png
+    meta-eval --table runs/table128_final --markdown docs/results.md --png docs/tables.png
 
 A table gathers RUNS/<row>/seed<k>/eval_<split>.json (written by `python -m
 learned.table_runs`) as mean +/- std over the seeds found, one row per run label; the

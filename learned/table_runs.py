@@ -1,6 +1,6 @@
 """The runs behind the paper's Tables I-III, trained and evaluated in one resumable command.
 
-    python -m learned.table_runs --runs runs/table128 --train data128/train.h5 \
+    python -m learned.table_runs --runs runs/table128_final --train data128/train.h5 \
         --val data128/val.h5 --val-robot data128/val3.h5 \
         --test1 data128/test1.h5 --test2 data128/test2.h5 --test3 data128/test3.h5 --jobs 2
 
