@@ -62,7 +62,7 @@ ABLATION_ROWS = (
 )
 TABLE_ROWS = MAIN_ROWS + ABLATION_ROWS
 
-# The CPU table config, on 128 px data: 32 channels, batch 8, 12-20 minutes a run on one core
+# The CPU table config, on 128 px data: 32 channels, batch 8, 9.5-20 minutes a run on one core
 # for most rows (the n = 7 rows take 55-63), so that two runs share the 2 cores and the tables fit
 # in sessions, not weeks. 1000 iterations: MLMA-DAML++'s validation levels there (docs/configs.md,
 # section 1).
@@ -165,16 +165,17 @@ def main(argv=None) -> int:
         directory = run_directory(args.runs, row, seed)
         if directory.is_dir() and not (directory / "config.json").is_file():
             shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
-        trained = finished(directory)
-        # A record copied back without weights counts as done while its evaluations are current.
-        if trained and not (directory / WEIGHTS_FILE).is_file() and eval_commands(row, seed, args):
-            print(f"{row.label} seed {seed}: {directory} finished training but holds no {WEIGHTS_FILE} to evaluate "
-                  "(a record copied without weights?); delete it to train it again", file=sys.stderr, flush=True)
-            return 1
-        commands = [] if trained else [train_command(row, seed, args)]
-        code = _run(commands, directory.parent / f"seed{seed}.log")
+        log = directory.parent / f"seed{seed}.log"
+        code = 0 if finished(directory) else _run([train_command(row, seed, args)], log)
         if code == 0:
-            code = _run(eval_commands(row, seed, args), directory.parent / f"seed{seed}.log")
+            evaluations = eval_commands(row, seed, args)
+            # A record copied back without weights counts as done while its evaluations are current.
+            if evaluations and not (directory / WEIGHTS_FILE).is_file():
+                print(f"{row.label} seed {seed}: {directory} finished training but holds no {WEIGHTS_FILE} to "
+                      "evaluate (a record copied without weights?); delete it to train it again",
+                      file=sys.stderr, flush=True)
+                return 1
+            code = _run(evaluations, log)
         print(f"{row.label} seed {seed}: {'done' if code == 0 else f'failed ({code}), see the log'}", flush=True)
         return code
 
