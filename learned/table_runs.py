@@ -63,7 +63,7 @@ ABLATION_ROWS = (
 TABLE_ROWS = MAIN_ROWS + ABLATION_ROWS
 
 # The CPU table config, on 128 px data: 32 channels, batch 8, 9.5-20 minutes a run on one core
-# for most rows (the n = 7 rows take 55-63), so that two runs share the 2 cores and the tables fit
+# for most rows (the n = 7 rows take 54-63), so that two runs share the 2 cores and the tables fit
 # in sessions, not weeks. 1000 iterations: MLMA-DAML++'s validation levels there (docs/configs.md,
 # section 1).
 CPU_TABLE_CONFIG = ("--iterations", "1000", "--batch", "8", "--save-every", "100", "--channels", "32")
