@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(BIN)/pick-to-bin --episodes 1 --seed 0 --html out/pick_to_bin.html --json out/pick_to_bin.json
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_pick_to_bin.py --episodes 50

@@ -16,14 +16,13 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from stack.cli_make_demos import main as make_demos  # noqa: E402
-from stack.demo_dataset import DEFAULT_SPLITS, cameras, task_appearance  # noqa: E402
-from stack.demos import HumanLook, render_human_demo, render_robot_demo_and_query  # noqa: E402
-from stack.scenario_sampler import sample_scenario  # noqa: E402
+from stack.benchmark.generate import generate_split
+from stack.benchmark.demo_dataset import DEFAULT_SPLITS, cameras, task_appearance
+from stack.benchmark.demos import HumanLook, render_human_demo, render_robot_demo_and_query
+from stack.benchmark.scenario_sampler import sample_scenario
 
 
 def main() -> None:
@@ -52,9 +51,8 @@ def main() -> None:
     tasks = max(args.scenes // 2, 1)
     with tempfile.TemporaryDirectory() as directory, contextlib.redirect_stdout(sys.stderr):
         start = time.perf_counter()
-        make_demos(["--split", "train", "--tasks", str(tasks), "--scenes-per-task", "2",
-                    "--resolution", str(args.resolution), "--out", f"{directory}/train.h5",
-                    "--workers", str(args.workers), "--chunk", "2"])
+        generate_split("train", Path(directory) / "train.h5", tasks=tasks, scenes_per_task=2,
+                       resolution=args.resolution, workers=args.workers, chunk=2)
         elapsed = time.perf_counter() - start
         size = Path(f"{directory}/train.h5").stat().st_size
     scenes = tasks * 2

@@ -16,18 +16,18 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from json_report import emit  # noqa: E402
+import numpy as np
+import torch
+from json_report import emit
 
-from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor  # noqa: E402
-from learned.maml import InnerLoopConfig  # noqa: E402
-from learned.meta_method import SupportLabels, build_model, method_names  # noqa: E402
-from learned.task_data import MetaBatch  # noqa: E402
-from learned.train import meta_loss  # noqa: E402
+from learned.predictors.interface import Demonstration, GoalQuery
+from learned.predictors.registry import make_goal_predictor
+from learned.training.maml import InnerLoopConfig
+from learned.methods.base import SupportLabels
+from learned.methods.registry import build_model, method_names
+from learned.data.task_data import MetaBatch
+from learned.training.train import meta_loss
 
 
 def random_batch(batch: int, resolution: int, generator: torch.Generator) -> MetaBatch:

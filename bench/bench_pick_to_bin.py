@@ -13,16 +13,14 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from json_report import emit  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+from json_report import emit
+from tqdm import tqdm
 
-from learned.goal_predictor import make_goal_predictor  # noqa: E402
-from stack.cli_pick_to_bin import summarize  # noqa: E402
-from stack.episode import run_episode  # noqa: E402
-from stack.scenario_sampler import sample_scenario  # noqa: E402
+from learned.predictors.registry import make_goal_predictor
+from stack.reporting.episodes import summarize
+from stack.sim.episode import run_episode
+from stack.benchmark.scenario_sampler import sample_scenario
 
 
 def main() -> None:

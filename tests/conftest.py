@@ -3,19 +3,19 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
 
 
 @pytest.fixture(scope="session")
 def scenario_seed0():
-    from stack.scenario_sampler import sample_scenario
+    from stack.benchmark.scenario_sampler import sample_scenario
 
     return sample_scenario(0)
 
 
 @pytest.fixture(scope="session")
 def approach_world(scenario_seed0):
-    from stack.planning_worlds import build_planning_world
+    from stack.sim.planning_worlds import build_planning_world
 
     return build_planning_world(scenario_seed0)
 
@@ -24,7 +24,7 @@ DEMO_RESOLUTION = 48
 
 
 def _make_split(tmp_path_factory, split, tasks, scenes=None):
-    from stack.cli_make_demos import main as make_demos
+    from stack.cli.make_demos import main as make_demos
 
     out = tmp_path_factory.mktemp(split) / f"{split}.h5"
     argv = ["--split", split, "--tasks", str(tasks), "--resolution", str(DEMO_RESOLUTION), "--out", str(out),

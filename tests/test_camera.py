@@ -2,8 +2,8 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from perception.camera_model import REALSENSE_D435_COLOR, REALSENSE_D435_SQUARE, look_at, project_points
-from stack.camera import camera_intrinsics
-from stack.station import build_station, set_initial_state
+from stack.sim.camera import camera_intrinsics
+from stack.sim.station import build_station, set_initial_state
 
 
 def test_look_at_and_projection_agree():

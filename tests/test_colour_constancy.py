@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from learned.checkpoint import CheckpointError
-from learned.cli_train_colour_corrector import main as train_colour_corrector
-from learned.colour_constancy import channel_quantiles, correct_demo, load_corrector, shipped_corrector, uncast
-from learned.dataset import open_dataset
-from learned.evaluation import evaluation_pairs
-from learned.mlma_daml import MlmaConfig, MlmaDaml
-from learned.task_data import to_images
+from learned.training.checkpoint import CheckpointError
+from learned.cli.train_colour_corrector import main as train_colour_corrector
+from learned.methods.colour_constancy import channel_quantiles, correct_demo, load_corrector, shipped_corrector, uncast
+from learned.data.dataset import open_dataset
+from learned.training.evaluation import evaluation_pairs
+from learned.methods.mlma_daml import MlmaConfig, MlmaDaml
+from learned.data.task_data import to_images
 
 
 def test_uncast_inverts_a_gain_and_offset_per_channel():
@@ -73,7 +73,7 @@ def test_channel_quantiles_match_torch_quantile_on_8_bit_images():
 
 
 def test_an_interrupted_corrector_run_resumes_exactly(train_file, tmp_path, monkeypatch):
-    import learned.cli_train_colour_corrector as cli
+    import learned.cli.train_colour_corrector as cli
     from safetensors.torch import load_file
 
     argv = ["--data", str(train_file), "--iterations", "4", "--batch", "2", "--save-every", "2", "--device", "cpu"]

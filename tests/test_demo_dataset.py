@@ -5,17 +5,17 @@ import h5py
 import numpy as np
 import pytest
 
-from learned.dataset import DatasetError, open_dataset
-from learned.evaluation import evaluate_offline, evaluation_pairs, spread_pairs
-from learned.goal_predictor import make_goal_predictor
+from learned.data.dataset import DatasetError, open_dataset
+from learned.training.evaluation import evaluate_offline, evaluation_pairs, spread_pairs
+from learned.predictors.registry import make_goal_predictor
 from perception.augment import augmentation_of_test2_copy
 from perception.calibration import CameraCalibration
 from perception.grid import world_to_cell
 from planner.grasp import grasp_height
 from conftest import DEMO_RESOLUTION as RESOLUTION
-from stack.cli_make_demos import main as make_demos
-from stack.demo_dataset import DEFAULT_SPLITS, task_appearance
-from stack.tasks import hue_distance, is_held_out_hue
+from stack.cli.make_demos import main as make_demos
+from stack.benchmark.demo_dataset import DEFAULT_SPLITS, task_appearance
+from stack.benchmark.tasks import hue_distance, is_held_out_hue
 
 def test_tiny_train_split_generates_reloads_and_validates(train_file):
     with open_dataset(train_file) as dataset:
@@ -101,9 +101,9 @@ def test_a_strided_test2_scores_every_corruption_in_its_share():
 
 
 def test_interrupted_run_resumes_without_redoing_parts(tmp_path, monkeypatch):
-    import stack.demo_dataset
-    from stack.cli_make_demos import _render_chunk
-    from stack.demo_dataset import jobs_for
+    import stack.benchmark.generate
+    from stack.benchmark.generate import _render_chunk
+    from stack.benchmark.demo_dataset import jobs_for
 
     out = tmp_path / "test3.h5"
     argv = ["--split", "test3", "--tasks", "1", "--resolution", "32", "--out", str(out), "--workers", "1", "--chunk", "1"]
@@ -119,8 +119,8 @@ def test_interrupted_run_resumes_without_redoing_parts(tmp_path, monkeypatch):
     with h5py.File(first_part, "r") as part:
         first_frames = part["episodes/000000/robot_frames"][()]
     rendered = []
-    real_render_job = stack.demo_dataset.render_job
-    monkeypatch.setattr(stack.demo_dataset, "render_job", lambda job: rendered.append(job.index) or real_render_job(job))
+    real_render_job = stack.benchmark.generate.render_job
+    monkeypatch.setattr(stack.benchmark.generate, "render_job", lambda job: rendered.append(job.index) or real_render_job(job))
     assert make_demos(argv) == 0
     assert rendered == [1]  # only the scene whose part was missing
     with open_dataset(out) as dataset:

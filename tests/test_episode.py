@@ -4,12 +4,14 @@ import numpy as np
 import pytest
 from pydrake.geometry import Meshcat, MeshcatParams
 
-from learned.goal_predictor import GoalPrediction, GoalPredictor, make_goal_predictor
-from stack.cli_pick_to_bin import main, wilson_interval
-from stack.episode import run_episode
-from stack.meshcat_view import GOAL_PATH, PLAN_PATH
-from stack.scenario import scenario_to_yaml_text
-from stack.success import judge_placement
+from learned.predictors.interface import GoalPrediction, GoalPredictor
+from learned.predictors.registry import make_goal_predictor
+from learned.reporting.intervals import wilson_interval
+from stack.cli.pick_to_bin import main
+from stack.sim.episode import run_episode
+from stack.sim.meshcat_view import GOAL_PATH, PLAN_PATH
+from stack.sim.scenario import scenario_to_yaml_text
+from stack.sim.success import judge_placement
 
 
 class FixedGoal(GoalPredictor):
@@ -81,7 +83,8 @@ def test_cli_writes_json_and_a_summary(tmp_path, capsys):
     assert html.read_text().lower().startswith("<!doctype html") or "<html" in html.read_text()[:500].lower()
     assert payload["command"].startswith("pick-to-bin --predictor oracle") and payload["settings"]["appearances"] == "held-out"
 
-    from stack.closed_loop_table import BEGIN, main as closed_loop_table
+    from stack.cli.closed_loop_table import main as closed_loop_table
+    from stack.reporting.closed_loop_table import BEGIN
 
     results = tmp_path / "results.md"
     assert closed_loop_table([str(out), "--markdown", str(results), "--png", str(tmp_path / "c.png")]) == 0
@@ -116,7 +119,7 @@ def test_wilson_interval_brackets_the_rate():
 
 @pytest.mark.parametrize("domain", ["human", "robot"])
 def test_demonstrations_are_rendered_from_another_scene_of_the_task(scenario_seed0, domain):
-    from stack.demo_source import demonstration_for, task_of
+    from stack.benchmark.demo_source import demonstration_for, task_of
 
     demo = demonstration_for(scenario_seed0, domain, noise="gaussian_noise" if domain == "human" else None)
     assert demo.frames.shape == (3, 128, 128, 3) and demo.domain == domain
@@ -136,7 +139,7 @@ def test_a_predictor_that_needs_a_demo_is_refused_without_one(scenario_seed0):
 
 
 def test_goal_port_carries_what_the_predictor_returned(scenario_seed0):
-    from stack.station import build_station, set_initial_state
+    from stack.sim.station import build_station, set_initial_state
 
     goal = np.array([0.41, -0.12, 0.08])
     station = build_station(scenario_seed0, predictor=FixedGoal(goal))
@@ -163,8 +166,8 @@ def test_cli_plots_joint_trajectories_with_limits(tmp_path):
 
 
 def test_heatmap_is_drawn_as_quads_over_the_table(scenario_seed0):
-    from stack.camera import camera_calibration
-    from stack.meshcat_view import HEATMAP_PATH, draw_heatmap
+    from stack.sim.camera import camera_calibration
+    from stack.sim.meshcat_view import HEATMAP_PATH, draw_heatmap
 
     meshcat = Meshcat(MeshcatParams(host="localhost"))
     heatmap = np.zeros((8, 8))

@@ -4,13 +4,8 @@ import types
 import numpy as np
 import pytest
 
-from learned.goal_predictor import (
-    GoalPrediction,
-    GoalPredictor,
-    GoalQuery,
-    available_goal_predictors,
-    make_goal_predictor,
-)
+from learned.predictors.interface import GoalPrediction, GoalPredictor, GoalQuery
+from learned.predictors.registry import available_goal_predictors, make_goal_predictor
 
 
 def _query(**kwargs):

@@ -6,12 +6,13 @@ import json
 import numpy as np
 import pytest
 
-from learned.checkpoint import CheckpointError
-from learned.cli_meta_train import train_main
-from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor
-from learned.meta_predictor import SHIPPED_CHECKPOINTS
-from stack.cli_make_demos import main as make_demos
-from stack.cli_pick_to_bin import main as pick_to_bin
+from learned.training.checkpoint import CheckpointError
+from learned.cli.meta_train import train_main
+from learned.predictors.interface import Demonstration, GoalQuery
+from learned.predictors.registry import make_goal_predictor
+from learned.predictors.meta_predictor import SHIPPED
+from stack.cli.make_demos import main as make_demos
+from stack.cli.pick_to_bin import main as pick_to_bin
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +40,7 @@ def test_pick_to_bin_runs_an_episode_with_a_trained_model_in_the_diagram(tiny_ru
 
 
 def test_the_shipped_checkpoint_loads_by_default_and_predicts_on_its_input_size():
-    assert (SHIPPED_CHECKPOINTS["mlma-daml++"] / "model.safetensors").is_file()
+    assert (SHIPPED["mlma-daml++"] / "model.safetensors").is_file()
     predictor = make_goal_predictor("mlma-daml++")
     size = predictor.resolution
     rng = np.random.default_rng(0)

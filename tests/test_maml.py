@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from learned.maml import InnerLoopConfig, adapt, attention_factors
+from learned.training.maml import InnerLoopConfig, adapt, attention_factors
 
 
 @pytest.mark.parametrize(

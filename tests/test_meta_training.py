@@ -5,14 +5,15 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from learned.checkpoint import CheckpointError, load_weights
-from learned.cli_meta_eval import main as eval_main
-from learned.cli_meta_train import load_run, train_main
-from learned.maml import InnerLoopConfig
-from learned.mlma_daml import MlmaConfig, MlmaDaml
-from learned.task_data import MetaBatch, enhance_images
-from learned.train import meta_loss, selection_score
-from stack.cli_make_demos import main as make_demos
+from learned.training.checkpoint import CheckpointError, load_weights
+from learned.cli.meta_eval import main as eval_main
+from learned.cli.meta_train import train_main
+from learned.training.runs import load_run
+from learned.training.maml import InnerLoopConfig
+from learned.methods.mlma_daml import MlmaConfig, MlmaDaml
+from learned.data.task_data import MetaBatch, enhance_images
+from learned.training.train import meta_loss, selection_score
+from stack.cli.make_demos import main as make_demos
 
 
 @pytest.fixture(scope="module")
@@ -94,8 +95,8 @@ def test_a_tiny_problem_is_overfitted():
 def test_inner_step_changes_the_prediction():
     torch.manual_seed(0)
     model = MlmaDaml(MlmaConfig(resolution=32, channels=8))
-    from learned.maml import call
-    from learned.train import adapt_to_demo
+    from learned.training.maml import call
+    from learned.training.train import adapt_to_demo
 
     demo, query = torch.rand(3, 3, 32, 32), torch.rand(1, 3, 32, 32)
     phi, buffers = adapt_to_demo(model, demo, None, InnerLoopConfig(step_size=1.0), training=False)
@@ -105,9 +106,9 @@ def test_inner_step_changes_the_prediction():
 
 
 def test_checkpoint_serves_as_a_goal_predictor(tiny_train, tmp_path):
-    from learned.dataset import open_dataset
-    from learned.evaluation import evaluate_offline, query_for_pair
-    from learned.goal_predictor import make_goal_predictor
+    from learned.data.dataset import open_dataset
+    from learned.training.evaluation import evaluate_offline, query_for_pair
+    from learned.predictors.registry import make_goal_predictor
 
     _train(tiny_train, tmp_path / "run", 2)
     with open_dataset(tiny_train) as dataset:

@@ -9,14 +9,16 @@ import numpy as np
 import pytest
 import torch
 
-from learned.cli_meta_eval import main as eval_main
-from learned.cli_meta_train import load_run, train_main
-from learned.goal_predictor import available_goal_predictors, make_goal_predictor
-from learned.maml import InnerLoopConfig
-from learned.meta_method import SupportLabels, build_model, method_names
-from learned.task_data import MetaBatch
-from learned.train import PEAK_HEAD, meta_loss
-from stack.cli_make_demos import main as make_demos
+from learned.cli.meta_eval import main as eval_main
+from learned.cli.meta_train import train_main
+from learned.training.runs import load_run
+from learned.predictors.registry import available_goal_predictors, make_goal_predictor
+from learned.training.maml import InnerLoopConfig
+from learned.methods.base import SupportLabels
+from learned.methods.registry import build_model, method_names
+from learned.data.task_data import MetaBatch
+from learned.training.train import PEAK_HEAD, meta_loss
+from stack.cli.make_demos import main as make_demos
 
 R = 32
 
@@ -114,8 +116,8 @@ def test_each_method_trains_evaluates_and_predicts_from_its_checkpoint(method, t
                        "--batch", "2", "--channels", "8", "--save-every", "2"]) == 0
     model, _, config = load_run(out)
     assert config["method"] == method and config["heads"] == list(model.output_heads)
-    from learned.dataset import open_dataset
-    from learned.evaluation import evaluate_offline
+    from learned.data.dataset import open_dataset
+    from learned.training.evaluation import evaluate_offline
 
     domain = model.training_domain  # MIL adapts from robot demos' actions
     with open_dataset(tiny_split) as dataset:
@@ -135,9 +137,9 @@ def test_method_options_that_do_not_apply_are_refused(tiny_split, tmp_path, caps
 
 
 def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split, tmp_path, capsys):
-    from learned.cli_meta_eval import TABLE_BEGIN
-    from learned.cli_meta_eval import main as meta_eval
-    from learned.table_runs import main as table_runs
+    from learned.reporting.meta_tables import TABLE_BEGIN
+    from learned.cli.meta_eval import main as meta_eval
+    from learned.cli.table_runs import main as table_runs
 
     runs = tmp_path / "runs"
     argv = ["--runs", str(runs), "--train", str(tiny_split), "--val", str(tiny_split), "--test1", str(tiny_split),
@@ -182,7 +184,7 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
 
 
 def test_table_runs_log_starts_each_command_on_its_own_line(tmp_path):
-    from learned.table_runs import _run
+    from learned.training.table_runs import _run
 
     log = tmp_path / "seed0.log"
     log.write_text("mlma-daml:  55%|#####     | 555/1000\r")  # a run killed mid progress bar

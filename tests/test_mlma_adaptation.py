@@ -7,11 +7,12 @@ import colorsys
 import numpy as np
 import torch
 
-from learned.goal_predictor import Demonstration, GoalQuery, make_goal_predictor
-from learned.layers import bilateral_filter, colour_appeared, demo_noise_sigma, descriptor_frames, hue_histogram, median_filter
-from learned.maml import InnerLoopConfig
-from learned.mlma_daml import MlmaConfig, MlmaDaml
-from learned.train import adapt_to_demo
+from learned.predictors.interface import Demonstration, GoalQuery
+from learned.predictors.registry import make_goal_predictor
+from learned.methods.layers import bilateral_filter, colour_appeared, demo_noise_sigma, descriptor_frames, hue_histogram, median_filter
+from learned.training.maml import InnerLoopConfig
+from learned.methods.mlma_daml import MlmaConfig, MlmaDaml
+from learned.training.train import adapt_to_demo
 
 R = 64
 TARGET_HUE, OTHER_HUE, OBJECT_HUE = 0.60, 0.30, 0.14

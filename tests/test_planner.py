@@ -8,10 +8,10 @@ from planner.limits import JointLimits
 from planner.pick_place import PickPlaceRequest, plan_pick_and_place
 from planner.trajopt import optimize_segment
 from pydrake.math import RigidTransform
-from stack.planning_worlds import planner_limits
-from stack.planning_worlds import build_planning_world
-from stack.scene import loose_object_resting_pose
-from stack.ur5_description import ur5_joint_limits, ur5_urdf_path
+from stack.sim.planning_worlds import planner_limits
+from stack.sim.planning_worlds import build_planning_world
+from stack.sim.scene import loose_object_resting_pose
+from stack.sim.ur5_description import ur5_joint_limits, ur5_urdf_path
 
 
 def _request(scenario, goal_W=None):

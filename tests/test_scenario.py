@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from perception.camera_model import points_in_view
-from stack.camera import camera_intrinsics, camera_pose
-from stack.scenario import (
+from stack.sim.camera import camera_intrinsics, camera_pose
+from stack.sim.scenario import (
     ScenarioError,
     bin_footprint,
     load_scenario,
@@ -14,7 +14,7 @@ from stack.scenario import (
     scenario_from_yaml_text,
     scenario_to_yaml_text,
 )
-from stack.scenario_sampler import sample_scenario
+from stack.benchmark.scenario_sampler import sample_scenario
 
 GOOD_YAML = """
 bins:

@@ -2,7 +2,7 @@ import numpy as np
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-from stack.ur5_description import (
+from stack.sim.ur5_description import (
     UR5_JOINT_NAMES,
     ur5_joint_limits,
     ur5_standard_dh_transform,

@@ -1,0 +1,128 @@
+"""What every meta-learned goal model provides, and the outer loss they share (the methods are
+named in `learned.methods.registry`).
+
+A model answers three calls, all through `forward` so that `torch.func.functional_call` can
+evaluate any of them with adapted parameters phi:
+- mode "inner": the inner loss on one support demonstration (MAML methods only);
+- mode "support": an auxiliary loss on the support demonstration, evaluated with theta
+  (TaR-MIL's target recognition; zero for the others);
+- mode "predict": the outputs on query images, "position" (the FCL head, metres) and/or
+  "grid_logits" (the CL head, B x M x M); methods without an inner loop read the demo here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import torch
+from torch import nn
+
+# Place positions are regressed relative to the middle of the workspace, in decimetres.
+POSITION_OFFSET = (0.42, 0.0, 0.14)
+POSITION_SCALE = 10.0
+
+
+@dataclasses.dataclass
+class SupportLabels:
+    """What a method may know of the support scene besides its frames, one row per task.
+    place_W: the place position the demonstrator commanded (robot demos carry their actions;
+    MIL's behaviour-cloning inner loss needs it). target_cell: the target bin's grid cell in
+    the demo's last frame (training supervision for TaR-MIL's target recognition; -1 unknown)."""
+
+    place_W: torch.Tensor  # B x 3
+    target_cell: torch.Tensor  # B, long
+
+    def task(self, index: int) -> SupportLabels:
+        return SupportLabels(self.place_W[index], self.target_cell[index])
+
+
+@dataclasses.dataclass
+class MethodConfig:
+    """Fields every method has; each method's config extends it."""
+
+    method: str = ""
+    resolution: int = 64
+    frames: int = 3
+    channels: int = 32  # the papers use 64
+    grid_size: int = 8
+    cl_loss: str = "cross_entropy"  # or "mse", the paper's ||O_CL - m||^2
+
+    def __post_init__(self):
+        if self.resolution % 4 or self.resolution // 4 < self.grid_size:
+            raise ValueError("resolution must be a multiple of 4 with resolution / 4 >= grid_size")
+        if self.cl_loss not in ("cross_entropy", "mse"):
+            raise ValueError("cl_loss must be 'cross_entropy' or 'mse'")
+
+
+class MetaModel(nn.Module):
+    """Base of every method's network; subclasses set `output_heads` and implement predict()."""
+
+    output_heads: tuple[str, ...] = ("F",)
+    # The support domain the method trains on (MIL's inner loss needs a robot demo's actions).
+    training_domain: str = "human"
+    needs_demo_actions: bool = False
+
+    def adapted_parameter_names(self) -> tuple[str, ...]:
+        """Parameters the inner loop adapts; empty for methods without one."""
+        return ()
+
+    def read_demo(self, demo: torch.Tensor) -> torch.Tensor:
+        """The support demo (T x 3 x R x R) as the inner loop reads it; as it is here. Called
+        before the inner loop's transforms, so it may run modules of its own."""
+        return demo
+
+    def inner_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
+        raise NotImplementedError(f"{type(self).__name__} has no inner loop")
+
+    def support_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
+        return demo.new_zeros(())
+
+    def predict(self, query: torch.Tensor, demo: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def batch_loss(self, support: torch.Tensor, query_demo: torch.Tensor | None) -> torch.Tensor:
+        """A loss across the meta-batch's tasks, with theta (TecNets' hinge loss); zero here."""
+        return support.new_zeros(())
+
+    def forward(self, images: torch.Tensor, mode: str = "predict", demo=None, support=None):
+        if mode == "inner":
+            return self.inner_loss(images, support)
+        if mode == "support":
+            return self.support_loss(images, support)
+        return self.predict(images, demo)
+
+
+def outer_loss(outputs: dict, place_W: torch.Tensor, cell_index: torch.Tensor, cl_loss: str = "cross_entropy") -> torch.Tensor:
+    """L_FCL + L_CL (the paper's Eq. 8), each term only where the model has that head.
+    cl_loss "mse" is the paper's ||O_CL - m||^2; "cross_entropy" is the default (Ravens'
+    place loss), about 5 points higher on human demos at 64 px (docs/results_64px.md, the
+    cl_loss=mse row); level at 128 px, the table config (docs/results.md)."""
+    loss = place_W.new_zeros(())
+    if "position" in outputs:
+        loss = loss + ((outputs["position"] - place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
+    if "grid_logits" in outputs:
+        logits = outputs["grid_logits"].flatten(1)
+        if cl_loss == "cross_entropy":
+            loss = loss + nn.functional.cross_entropy(logits, cell_index)
+        else:
+            target = nn.functional.one_hot(cell_index, logits.shape[1]).to(logits.dtype)
+            loss = loss + (logits - target).pow(2).sum(dim=1).mean()
+    return loss
+
+
+def position_from_features(fcl: nn.Module, features: torch.Tensor) -> torch.Tensor:
+    """The FCL head's output in metres."""
+    offset = torch.tensor(POSITION_OFFSET, dtype=features.dtype, device=features.device)
+    return fcl(features) / POSITION_SCALE + offset
+
+
+def hidden_layers(in_features: int, hidden: int, layers: int) -> nn.Sequential:
+    """`layers` x (Linear to `hidden`, ReLU): the policies' fully connected layers."""
+    modules = []
+    for index in range(layers):
+        modules += [nn.Linear(in_features if index == 0 else hidden, hidden), nn.ReLU()]
+    return nn.Sequential(*modules)
+
+
+def fully_connected(in_features: int, hidden: int, layers: int, out_features: int = 3) -> nn.Sequential:
+    """hidden_layers, then a linear output."""
+    return nn.Sequential(*hidden_layers(in_features, hidden, layers), nn.Linear(hidden if layers else in_features, out_features))

@@ -1,0 +1,78 @@
+"""MIL (Finn et al. 2017, one-shot visual imitation via meta-learning) for place prediction.
+
+The same MAML loop with a behaviour-cloning inner loss: the policy, run on each frame of a
+robot demonstration, regresses the place position that demonstration commanded (its action).
+Human videos carry no actions, so MIL adapts only from robot demos and trains on them.
+From the MIL paper: a bias transformation (a learned vector concatenated to the fully
+connected input, adapted by the inner loop), and the two-head architecture (the inner loss
+reads a separate pre-update head; the post-update head makes the prediction). Trunk as
+DAML's (5 conv layers, LayerNorm not adapted); inner step 0.005 and gradient clip 30 follow
+the MIL real-placing code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch import nn
+
+from learned.methods.daml import conv_trunk, is_adapted_policy_weight
+from learned.methods.layers import add_coordinates, spatial_soft_argmax
+from learned.methods.base import (
+    POSITION_SCALE,
+    MetaModel,
+    MethodConfig,
+    SupportLabels,
+    hidden_layers,
+    position_from_features,
+)
+
+
+@dataclasses.dataclass
+class MilConfig(MethodConfig):
+    method: str = "mil"
+    fc_hidden: int = 200
+    fc_layers: int = 2
+    bias_transformation: int = 10
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.method != "mil":
+            raise ValueError(f"unknown MIL method '{self.method}'")
+
+
+class Mil(MetaModel):
+    output_heads = ("F",)
+    training_domain = "robot"
+    needs_demo_actions = True
+
+    def __init__(self, config: MilConfig):
+        super().__init__()
+        self.config = config
+        c = config.channels
+        self.trunk = conv_trunk("plain5", 3 + 2, c)
+        self.bias_transformation = nn.Parameter(torch.zeros(config.bias_transformation))
+        self.hidden = hidden_layers(2 * c + config.bias_transformation, config.fc_hidden, config.fc_layers)
+        self.pre_update_head = nn.Linear(config.fc_hidden, 3)
+        self.post_update_head = nn.Linear(config.fc_hidden, 3)
+
+    def adapted_parameter_names(self) -> tuple[str, ...]:
+        return tuple(name for name, _ in self.named_parameters()
+                     if is_adapted_policy_weight(name) and not name.startswith("post_update_head"))
+
+    def _hidden(self, images: torch.Tensor) -> torch.Tensor:
+        keypoints = spatial_soft_argmax(self.trunk(add_coordinates(images)))
+        bias = self.bias_transformation.expand(keypoints.shape[0], -1)
+        return self.hidden(torch.cat([keypoints, bias], dim=1))
+
+    def inner_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
+        """Behaviour cloning on a robot demo: every frame's pre-update output against the
+        commanded place position (decimetres squared)."""
+        if support is None or not torch.isfinite(support.place_W).all():
+            raise ValueError("MIL adapts by behaviour cloning and needs a robot demonstration with its actions")
+        predicted = position_from_features(self.pre_update_head, self._hidden(demo))
+        return ((predicted - support.place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
+
+    def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
+        return {"position": position_from_features(self.post_update_head, self._hidden(query))}

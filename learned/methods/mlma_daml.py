@@ -1,0 +1,214 @@
+"""MLMA-DAML and MLMA-DAML++ (the paper's Eq. 4-10), with the adaptation path designed so
+that its gradient can carry the demonstrated bin's appearance.
+
+Structure (paper, Fig. 2): a shallow conv trunk; n attention heads, head k a "Conv Head" of
+kernel 2k+1 (all 3 for the dagger ablation) giving F_k; each head's domain-adaptive module
+(DAML's temporal network) gives AO_k = W_k f_k + b_k on the support demo and
+L_inner = sum_k alpha_k ||AO_k||^2 (Eq. 4, alpha_k of Eq. 5). The FCL head regresses the
+place position from the query; MLMA-DAML++ adds the CL head on F_fused = sum_k alpha_k F_k
+(Eq. 9), an M x M map trained against the one-hot target cell (Eq. 10), L = L_FCL + L_CL.
+
+Our choices where the paper is silent (SPEC 4: plain DAML keypoints stay at chance; a
+descriptor pooled where the demo ended and compared with the query learns), measured in
+docs/learning_notes.md:
+- F_k carries, besides the head's conv channels, the image's RGB and a soft hue histogram
+  (`hue_bins`), average-pooled to F_k's resolution.
+- Where the demo ended: a learned attention over F_k(last) - F_k(first) plus a fixed prior,
+  the cells where the object's colour (the robot knows what it holds) appeared. The
+  descriptor d_k is F_k of the first frame pooled there: the bin before the hand covered it.
+- f_k = [h_k; d_k - p_k], h_k the temporal network's output on the keypoints of each frame
+  and p_k a target prototype. W_k has two blocks. Its block on h_k reaches the conv and RGB
+  channels: a demo-dependent shift of where their prototype lands. Its block on d_k - p_k is
+  diagonal.
+- A demo is first read through a separately trained colour corrector that undoes an
+  estimated RGB cast (learned.methods.colour_constancy). A noisy demo (its pixel noise measured from
+  the demo itself) is read with a stricter prior and a denoised first frame for the colour
+  channels. A clean, uncast demo is read as it is.
+- The inner loop adapts only the prototypes p_k: one step moves each towards d_k, so phi
+  holds the demonstrated bin's appearance.
+- The adapted F_k of a query are F_k's conv and RGB channels, their squared discrepancy
+  from p_k, and the overlap of the location's hue histogram with p_k's. These are
+  comparisons rather than learned projections, so they carry over to hues held out of
+  training.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch import nn
+
+from learned.methods.colour_constancy import correct_demo, shipped_corrector
+from learned.methods.layers import (
+    ConvNormRelu,
+    TemporalAdaptation,
+    add_coordinates,
+    colour_appeared,
+    demo_noise_sigma,
+    descriptor_frames,
+    hue_histogram,
+    spatial_soft_argmax,
+)
+from learned.training.maml import attention_factors
+from learned.methods.base import (
+    MetaModel,
+    MethodConfig,
+    fully_connected,
+    position_from_features,
+)
+
+MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
+FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions
+
+
+@dataclasses.dataclass
+class MlmaConfig(MethodConfig):
+    method: str = "mlma-daml++"  # one of MLMA_METHODS
+    num_heads: int = 3  # n
+    decay: float = 0.5  # d
+    fc_hidden: int = 100
+    temporal_filters: int = 32
+    # The robot knows the object it moves: a yellow block (hue 0.14 of the colour circle).
+    object_hue: float = 0.14
+    # Append a soft hue histogram of this many bins to every F_k besides RGB (0: RGB only).
+    # Hue barely changes between the human and the robot camera, and a histogram pooled over a
+    # region keeps the bin's hue apart from the table's instead of averaging them.
+    hue_bins: int = 32
+    # Pixels below this saturation leave the hue histogram: on grey surfaces under pixel noise
+    # hue is random (docs/learning_notes.md: 0.4 chosen on the validation splits).
+    hue_saturation_floor: float = 0.4
+    # Read a noisy demo (pixel noise measured in the demo itself) with the prior's noise test
+    # and a denoised descriptor frame (layers.colour_appeared, layers.descriptor_frames); a
+    # clean demo is read as before either way. It has no weights, so a trained model takes it
+    # without retraining.
+    noise_aware_demos: bool = True
+    # Read every demo through the shipped colour corrector (learned.methods.colour_constancy), which
+    # undoes an estimated RGB cast and leaves a demo it finds uncast exactly as it is. It is
+    # trained on its own, so a trained model takes it without retraining.
+    colour_corrected_demos: bool = True
+
+    @property
+    def fixed_kernel(self) -> bool:
+        """MLMA-DAML-dagger (the paper's ablation): every head's kernel is 3."""
+        return self.method == "mlma-daml-dagger"
+
+    @property
+    def use_fcl(self) -> bool:
+        return self.method != "mlma-daml++c"
+
+    @property
+    def use_cl(self) -> bool:
+        return self.method in ("mlma-daml++", "mlma-daml++c")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.method not in MLMA_METHODS:
+            raise ValueError(f"unknown MLMA method '{self.method}'")
+
+
+class MlmaDaml(MetaModel):
+    def __init__(self, config: MlmaConfig):
+        super().__init__()
+        self.config = config
+        self.output_heads = (("F",) if config.use_fcl else ()) + (("C",) if config.use_cl else ())
+        c = config.channels
+        self.register_buffer("alphas", torch.tensor(attention_factors(config.num_heads, config.decay)))
+        self.trunk = nn.Sequential(ConvNormRelu(3 + 2, c, 3, 2), ConvNormRelu(c, c, 3, 2))
+        kernels = [3 if config.fixed_kernel else 2 * k + 1 for k in range(1, config.num_heads + 1)]
+        self.heads = nn.ModuleList(ConvNormRelu(c, c, kernel) for kernel in kernels)
+        # Each F_k also carries the image's colour at its resolution (RGB and, unless
+        # hue_bins = 0, the hue histogram), so a pooled descriptor holds the bin's colour from
+        # the first step.
+        width = c + 3 + config.hue_bins
+        self.compared = c + 3  # F_k's channels compared channel by channel; the hue bins, as one histogram
+        self.change_attention = nn.ModuleList(nn.Conv2d(width, 1, 1) for _ in kernels)
+        self.change_prior = nn.Parameter(torch.tensor(10.0))
+        # The adapted parameters: head k's target prototype p_k, where the demo's target sits
+        # in F_k's space (theta holds where it sits before any demo).
+        self.prototypes = nn.ParameterList(nn.Parameter(torch.zeros(width)) for _ in kernels)
+        self.adaptation = nn.ModuleList(TemporalAdaptation(2 * width, config.frames, config.temporal_filters) for _ in kernels)
+        # AO_k = W_k [h_k; d_k - p_k] + b_k (f_k: the temporal network's output h_k per frame
+        # and the target's discrepancy). W_k's block on h_k (with b_k) reaches the conv and RGB
+        # channels only: a demo-dependent shift of where their prototype lands. Its block on
+        # the discrepancy is diagonal, so one step moves each channel of p_k straight towards
+        # d_k, with one scale for all hue bins: a held-out hue's bins never see a training
+        # target, so they must be treated like every other bin.
+        self.temporal_weights = nn.ModuleList(nn.Linear(config.temporal_filters, self.compared) for _ in kernels)
+        self.discrepancy_scales = nn.ParameterList(nn.Parameter(torch.ones(self.compared + 1)) for _ in kernels)
+        adapted_width = 2 * self.compared + (1 if config.hue_bins else 0)
+        if config.use_fcl:
+            self.fcl_attention = nn.Conv2d(adapted_width, adapted_width, 1)
+            self.fcl = fully_connected(2 * adapted_width, config.fc_hidden, 2)
+        if config.use_cl:
+            self.cl = nn.Sequential(ConvNormRelu(adapted_width, c, 3), nn.Conv2d(c, 1, 1))
+
+    def adapted_parameter_names(self) -> tuple[str, ...]:
+        return tuple(f"prototypes.{k}" for k in range(len(self.prototypes)))
+
+    def head_features(self, images: torch.Tensor, colour_images: torch.Tensor | None = None) -> list[torch.Tensor]:
+        """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4; the colour channels
+        from `colour_images` when given (a noisy demo's denoised frames)."""
+        shallow = self.trunk(add_coordinates(images))
+        colour = nn.functional.avg_pool2d(self.colour_channels(images if colour_images is None else colour_images), FEATURE_STRIDE)
+        return [torch.cat([head(shallow), colour], dim=1) for head in self.heads]
+
+    def colour_channels(self, images: torch.Tensor) -> torch.Tensor:
+        if not self.config.hue_bins:
+            return images
+        return torch.cat([images, hue_histogram(images, self.config.hue_bins, self.config.hue_saturation_floor)], dim=-3)
+
+    def read_demo(self, demo: torch.Tensor) -> torch.Tensor:
+        if not self.config.colour_corrected_demos:
+            return demo
+        return correct_demo(shipped_corrector(str(demo.device)), demo)
+
+    def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
+        """Eq. 4 on one demonstration: demo T x 3 x R x R."""
+        total = demo.new_zeros(())
+        noise = demo_noise_sigma(demo[0], demo[-1]) if self.config.noise_aware_demos else 0.0
+        appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE, noise).flatten()
+        for k, features in enumerate(self.head_features(demo, descriptor_frames(demo, noise))):
+            change = features[-1] - features[0]
+            # A prior on top of the learned attention: where the object came to rest.
+            logits = self.change_attention[k](change[None]).flatten() + self.change_prior * appeared
+            attention = torch.softmax(logits, dim=0)
+            # Pooled from the first frame, where the demo ends: the bin as it looked before the
+            # object and the hand covered it (SPEC 4's measured relational recipe).
+            pooled = (features[0].flatten(1) * attention).sum(dim=1)
+            keypoints = spatial_soft_argmax(features).T[None]  # 1 x 2C x T
+            # The inner step then gives p_k + (2 eta alpha_k / |AO_k|) s_k (W h_k + b_k + s_k (d_k - p_k)).
+            n = self.compared
+            scales = self.discrepancy_scales[k]
+            discrepancy = torch.cat([scales[:n], scales[n:].expand(len(pooled) - n)]) * (pooled - self.prototypes[k])
+            shift = self.temporal_weights[k](self.adaptation[k](keypoints)[0].T)  # T x n
+            output = torch.cat([shift + discrepancy[:n], discrepancy[n:].expand(len(shift), -1)], dim=1)
+            total = total + self.alphas[k] * output.pow(2).mean()
+        return total
+
+    def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
+        """query: B x 3 x R x R -> "position" (B x 3, metres) and/or "grid_logits" (B x M x M)."""
+        fused = sum(self.alphas[k] * f for k, f in enumerate(self.adapted_features(query)))
+        outputs = {}
+        if self.config.use_fcl:
+            keypoints = spatial_soft_argmax(self.fcl_attention(fused))
+            outputs["position"] = position_from_features(self.fcl, keypoints)
+        if self.config.use_cl:
+            m = self.config.grid_size
+            outputs["grid_logits"] = nn.functional.adaptive_avg_pool2d(self.cl(fused), m)[:, 0]
+        return outputs
+
+    def adapted_features(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """Head k's output after adaptation: F_k's conv and RGB channels with their squared
+        discrepancy from the adapted prototype p_k, and the overlap of each location's hue
+        histogram with p_k's. Comparisons, not learned projections, so that a bin of a hue
+        never seen in training still matches a demo of that hue."""
+        adapted = []
+        for f, p in zip(self.head_features(images), self.prototypes):
+            n = self.compared
+            parts = [f[:, :n], (f[:, :n] - p[None, :n, None, None]).pow(2)]
+            if self.config.hue_bins:
+                hue = p[n:] / (p[n:].norm() + 1e-6)
+                parts.append((f[:, n:] * hue[None, :, None, None]).sum(1, keepdim=True))
+            adapted.append(torch.cat(parts, dim=1))
+        return adapted

@@ -1,0 +1,101 @@
+"""Offline evaluation as in the paper (Sec. IV-B): a prediction succeeds when its place
+position lies within 8 cm (in the table plane) of the target bin's centre."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from learned.data.dataset import DemoDataset
+from learned.predictors.interface import Demonstration, GoalPredictor, GoalQuery
+
+SUCCESS_RADIUS = 0.08
+SUPPORT_DOMAIN = {"train": "human", "test1": "human", "test2": "human", "test3": "robot"}
+
+
+def evaluation_pairs(dataset: DemoDataset) -> list[tuple[int, int]]:
+    """(support episode, query episode) index pairs: in a test split every scene-0 episode
+    (each augmented copy in test2) with its task's scene 1; in train, scene k with k + 1."""
+    by_task: dict[int, dict[int, list[int]]] = {}
+    for index in range(len(dataset)):
+        name = dataset.episode_names[index]
+        group = dataset._file["episodes"][name]
+        task, scene = int(group.attrs["task_id"]), int(group.attrs["scene_index"])
+        by_task.setdefault(task, {}).setdefault(scene, []).append(index)
+    pairs = []
+    for task in sorted(by_task):
+        scenes = by_task[task]
+        if dataset.attrs["split"] == "train":
+            order = sorted(scenes)
+            for k, scene in enumerate(order):
+                pairs.append((scenes[scene][0], scenes[order[(k + 1) % len(order)]][0]))
+        elif 0 in scenes and 1 in scenes:
+            pairs += [(support, scenes[1][0]) for support in scenes[0]]
+    return pairs
+
+
+def spread_pairs(pairs: list[tuple[int, int]], task_ids: np.ndarray, stride: int) -> list[tuple[int, int]]:
+    """Every `stride`-th pair of each task, the first one moving on by one from task to task.
+    A plain pairs[::stride] would not do: test2's 20 copies of a demo cycle through its 6
+    corruption kinds, and every 4th copy holds only 3 of them. Rotating the start scores each
+    copy, and so each kind, as often as the full split does (exactly, when the number of tasks
+    is a multiple of `stride`)."""
+    rank: dict[int, int] = {}
+    position: dict[int, int] = {}
+    chosen = []
+    for support, query in pairs:
+        task = int(task_ids[support])
+        rank.setdefault(task, len(rank))
+        if (position.get(task, 0) + rank[task]) % stride == 0:
+            chosen.append((support, query))
+        position[task] = position.get(task, 0) + 1
+    return chosen
+
+
+@dataclasses.dataclass
+class PairResult:
+    task_id: int
+    support_id: int
+    query_id: int
+    augmentation: str
+    predicted_W: list[float]
+    target_W: list[float]
+    error_m: float
+    success: bool
+
+
+def query_for_pair(support: dict, query: dict, domain: str) -> GoalQuery:
+    frames = support[f"{domain}_frames"]
+    return GoalQuery(
+        rgb=query["query_frame"],
+        depth=np.zeros(query["query_frame"].shape[:2], np.float32),
+        K=query["robot_camera_K"],
+        X_WC=query["robot_camera_X_WC"],
+        demonstration=Demonstration(
+            frames, domain, support.get(f"{domain}_camera_K"), support.get(f"{domain}_camera_X_WC"),
+            place_W=support["place_W"] if domain == "robot" else None,
+        ),
+        privileged_target_W=query["target_centre_W"],
+        privileged_bin_centres_W=np.column_stack([query["bins_pose"][:, :2], query["bins_size"][:, 2]]),
+    )
+
+
+def evaluate_offline(predictor: GoalPredictor, dataset: DemoDataset, limit: int | None = None,
+                     domain: str | None = None) -> list[PairResult]:
+    """Every evaluation pair of the split; the support demo of the split's domain unless
+    `domain` names another the split stores (the train split has both)."""
+    domain = domain or SUPPORT_DOMAIN[dataset.attrs["split"]]
+    results = []
+    for support_index, query_index in evaluation_pairs(dataset)[:limit]:
+        support, query = dataset.episode(support_index), dataset.episode(query_index)
+        prediction = predictor.predict(query_for_pair(support, query, domain))
+        predicted = np.asarray(prediction.position_W, dtype=float)
+        error = float(np.linalg.norm(predicted[:2] - query["target_centre_W"][:2])) if np.all(np.isfinite(predicted)) else float("inf")
+        results.append(
+            PairResult(
+                support["task_id"], support["id"], query["id"], support["augmentation"],
+                predicted.tolist(), query["target_centre_W"].tolist(), error, error <= SUCCESS_RADIUS,
+            )
+        )
+    return results

@@ -1,0 +1,189 @@
+"""A training run on disk: its directory (config.json, weights, training state, RUN/best,
+TensorBoard), how to read one back, and the meta-training loop that writes it."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from learned.data.dataset import DatasetError
+from learned.data.task_data import TaskData, enhance_images, sample_meta_batch
+from learned.methods.base import MetaModel
+from learned.methods.registry import build_model, method_entry, method_names
+from learned.training.checkpoint import (
+    CheckpointError,
+    load_config,
+    load_training_state,
+    load_weights,
+    save_checkpoint,
+)
+from learned.training.evaluation import SUPPORT_DOMAIN, spread_pairs
+from learned.training.maml import InnerLoopConfig
+from learned.training.train import TrainConfig, evaluate_pairs, meta_loss, pick_device, selection_score
+
+
+def load_run(directory: Path) -> tuple[MetaModel, TrainConfig, dict]:
+    """The untrained model a run describes (load_weights fills it), its training config and
+    the raw config.json."""
+    directory = Path(directory)
+    config = load_config(directory)
+    method = config.get("method")
+    if method not in method_names():
+        raise CheckpointError(f"{directory}: unknown method '{method}' (known: {', '.join(method_names())})")
+    try:
+        model_fields = {k: v for k, v in config["model"].items() if k != "method"}
+        model = build_model(method, **model_fields)
+        train = dict(config["train"])
+        train["inner"] = InnerLoopConfig(**train["inner"])
+        train_config = TrainConfig(**train)
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{directory}: config.json does not describe a run ({error})") from None
+    return model, train_config, config
+
+
+def model_options(method: str, options: list[str]) -> dict:
+    """FIELD=VALUE strings -> config fields, each converted to its field's type."""
+    types = {f.name: f.type for f in dataclasses.fields(method_entry(method).config_type)}
+    parsed = {}
+    for option in options:
+        name, separator, text = option.partition("=")
+        if not separator or name not in types or name == "method":
+            raise ValueError(f"--model-option {option!r}: expected FIELD=VALUE with FIELD one of {sorted(set(types) - {'method'})}")
+        kind = types[name] if isinstance(types[name], str) else types[name].__name__
+        if kind == "bool":
+            if text.lower() not in ("true", "false"):
+                raise ValueError(f"--model-option {option!r}: {name} is true or false")
+            parsed[name] = text.lower() == "true"
+        else:
+            parsed[name] = {"int": int, "float": float}.get(kind, str)(text)
+    return parsed
+
+
+def best_score(run_directory: Path) -> float:
+    path = Path(run_directory) / "best" / "config.json"
+    if not path.is_file():
+        return -1.0
+    return selection_score(json.loads(path.read_text())["validation"])
+
+
+@dataclasses.dataclass
+class RunSpec:
+    """What a new run trains: the method's config fields, the training config and the data."""
+
+    method: str
+    model_fields: dict
+    train: TrainConfig
+    data: list[Path]
+    val: Path | None = None
+
+
+def resume_spec(out: Path, iterations: int | None = None) -> RunSpec:
+    """The spec of the run in `out`, optionally extended to `iterations`."""
+    _, train_config, saved = load_run(out)
+    saved_data = saved["data"] if isinstance(saved["data"], list) else [saved["data"]]
+    fields = {k: v for k, v in saved["model"].items() if k != "method"}
+    if iterations:
+        train_config = dataclasses.replace(train_config, iterations=iterations)
+    return RunSpec(saved["method"], fields, train_config, [_resolve(out, p) for p in saved_data],
+                   _resolve(out, saved["val"]) if saved.get("val") else None)
+
+
+def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str = "auto", data: TaskData | None = None) -> None:
+    """Meta-trains spec's method into `out`: checkpoints every `save_every` iterations (and
+    RUN/best by validation success), TensorBoard curves in out/tensorboard, a progress bar.
+    With `resume`, continues exactly where the run in `out` stopped."""
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    out = Path(out)
+    if not resume and out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} is not empty; use --resume or another --out")
+    train_config = spec.train
+    data = data or TaskData.load_all(spec.data)
+    device = pick_device(device)
+    torch.manual_seed(train_config.seed)
+    rng = np.random.default_rng(train_config.seed)
+    model = build_model(spec.method, **spec.model_fields).to(device)
+    model_config = model.config
+    if data.resolution != model_config.resolution:
+        raise ValueError(f"{spec.data[0]} is {data.resolution} px, the run expects {model_config.resolution}")
+    if not data.has_demo[train_config.support_domain].any():
+        raise ValueError(f"{spec.method} trains on {train_config.support_domain} demos; the data has none")
+    val = TaskData.load(spec.val) if spec.val else None
+    val_domain = SUPPORT_DOMAIN[val.split] if val else None
+    if val is not None and model.needs_demo_actions and val_domain != "robot":
+        raise ValueError(f"{spec.method} adapts from a robot demo's actions: validate on a split of robot demos (test3)")
+    optimizer = torch.optim.Adam(model.parameters(), lr=train_config.outer_lr)
+    step = 0
+    if resume:
+        load_weights(out, model)
+        step = load_training_state(out, optimizer, rng)
+    run_config = {
+        "method": model_config.method, "model": dataclasses.asdict(model_config), "heads": list(model.output_heads),
+        "train": dataclasses.asdict(train_config), "data": [_relative(out, p) for p in spec.data],
+        "val": _relative(out, spec.val) if spec.val else None, "device_of_last_run": str(device),
+    }
+    writer = SummaryWriter(str(out / "tensorboard"))
+    domain = train_config.support_domain
+    progress = tqdm(total=train_config.iterations, initial=step, desc=model_config.method, unit="it")
+    while step < train_config.iterations:
+        batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
+        if train_config.enhance_images:
+            batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
+        loss = meta_loss(model, batch, train_config.inner, model_config.cl_loss)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        step += 1
+        progress.update(1)
+        progress.set_postfix(loss=f"{loss.item():.3f}")
+        writer.add_scalar("loss/outer", loss.item(), step)
+        if step % train_config.save_every == 0 or step == train_config.iterations:
+            if val is not None:
+                pairs = val.pairs[: train_config.validation_pairs]
+                rates = evaluate_pairs(model, val, pairs, val_domain, train_config.inner, device)
+                for head, rate in rates.items():
+                    writer.add_scalar(f"validation/success_{head}", rate, step)
+                    progress.write(f"step {step}: validation success ({head} head) {rate:.3f}")
+                # RUN/best keeps the weights with the best validation success so far.
+                if selection_score(rates) > best_score(out):
+                    save_checkpoint(out / "best", {**run_config, "validation": rates, "step": step}, model)
+            save_checkpoint(out, run_config, model, optimizer, step, rng)
+    progress.close()
+    writer.close()
+
+
+def _relative(out: Path, path: Path | str) -> str:
+    """A data path as config.json stores it: relative to the run directory, so that a run
+    directory and its data can move together."""
+    return os.path.relpath(Path(path).resolve(), Path(out).resolve())
+
+
+def _resolve(out: Path, stored: str) -> Path:
+    """A stored data path back to one that opens from here: relative to the run directory,
+    or (runs written before paths were stored that way) relative to the working directory."""
+    path = Path(stored)
+    if path.is_absolute():
+        return path
+    beside_run = Path(out) / path
+    return beside_run if beside_run.exists() or not path.exists() else path
+
+
+def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=None, device="auto", stride=1) -> dict:
+    model, train_config, _ = load_run(checkpoint)
+    device = pick_device(device)
+    model = model.to(device)
+    load_weights(checkpoint, model)
+    data = TaskData.load(data_path)
+    if data.resolution != model.config.resolution:
+        raise ValueError(f"{data_path} is {data.resolution} px; the checkpoint expects {model.config.resolution}")
+    pairs = spread_pairs(data.pairs, data.task_ids, stride)[:limit]
+    domain = domain or SUPPORT_DOMAIN[data.split]
+    rates = evaluate_pairs(model, data, pairs, domain, train_config.inner, device)
+    return {"checkpoint": str(checkpoint), "data": str(data_path), "split": data.split, "method": model.config.method,
+            "domain": domain, "pairs": len(pairs), "stride": stride, "success": rates}

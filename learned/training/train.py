@@ -1,0 +1,156 @@
+"""Meta-training and evaluation of every method on the benchmark's splits: one MAML loop
+(learned.training.maml) for all; methods without an inner loop read the demo in predict()."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from learned.training.evaluation import SUCCESS_RADIUS
+from learned.training.maml import InnerLoopConfig, adapt, call, module_params
+from learned.methods.base import MetaModel, SupportLabels, outer_loss
+from learned.data.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs, check_enhancements
+from perception.calibration import CameraCalibration
+from perception.grid import cell_to_world, index_to_cell, peak_centroid
+
+BIN_TOP_HEIGHT = 0.08
+# The CL head read at its heatmap's peak centroid instead of Eq. 11's argmax cell centre
+# (peak_centroid_goal): scored beside C in every evaluation, never used to select a checkpoint.
+PEAK_HEAD = "C-peak"
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    iterations: int = 2000
+    batch: int = 16
+    outer_lr: float = 1e-3
+    seed: int = 0
+    support_domain: str = "human"  # MIL trains on robot demos
+    enhance_images: bool = False  # the paper's training-time image enhancement (task_data)
+    enhance_fraction: float = 0.8  # of the support demos, when enhance_images
+    enhance_kinds: tuple[str, ...] = ENHANCEMENTS
+    save_every: int = 250
+    validation_pairs: int = 64
+    inner: InnerLoopConfig = dataclasses.field(
+        default_factory=lambda: InnerLoopConfig(steps=1, step_size=1.0, grad_clip=30.0)
+    )
+
+    def __post_init__(self):
+        # config.json stores the kinds as a list; one check serves the CLI and a loaded run.
+        self.enhance_kinds = tuple(self.enhance_kinds)
+        check_enhancements(self.enhance_fraction, self.enhance_kinds)
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def _inner_loss(model: MetaModel):
+    def inner_loss(params, buffers, support):
+        demo, labels = support
+        return call(model, params, buffers, demo, mode="inner", support=labels)
+
+    return inner_loss
+
+
+def adapt_to_demo(model: MetaModel, demo: torch.Tensor, labels: SupportLabels | None, inner: InnerLoopConfig,
+                  training: bool):
+    """phi for one demonstration (T x 3 x R x R); theta itself for methods without an inner
+    loop. Outside training the inner step keeps no graph: evaluation needs phi's values only."""
+    params, buffers = module_params(model)
+    names = model.adapted_parameter_names()
+    if not training:
+        params = {k: v.detach() for k, v in params.items()}
+    if not names or inner.steps == 0:
+        return params, buffers
+    config = dataclasses.replace(inner, adapted=names, first_order=inner.first_order or not training)
+    return adapt(_inner_loss(model), params, buffers, (model.read_demo(demo), labels), config), buffers
+
+
+def meta_loss(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str = "cross_entropy") -> torch.Tensor:
+    """Mean over tasks of the outer loss on the query after adapting to the support, plus the
+    method's auxiliary losses (on the support demo, and across the batch)."""
+    params, buffers = module_params(model)
+    losses = []
+    for task in range(batch.support.shape[0]):
+        labels = batch.support_labels.task(task) if batch.support_labels is not None else None
+        demo = batch.support[task]
+        phi, _ = adapt_to_demo(model, demo, labels, inner, training=True)
+        outputs = call(model, phi, buffers, batch.query[task : task + 1], demo=demo)
+        loss = outer_loss(outputs, batch.place_W[task : task + 1], batch.cell_index[task : task + 1], cl_loss)
+        losses.append(loss + call(model, params, buffers, demo, mode="support", support=labels))
+    return torch.stack(losses).mean() + model.batch_loss(batch.support, batch.query_demo)
+
+
+@torch.no_grad()
+def _predict(model, phi, buffers, query, demo):
+    return call(model, phi, buffers, query, demo=demo)
+
+
+def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: InnerLoopConfig, device) -> dict:
+    """Success of each head within SUCCESS_RADIUS (table plane) of the target bin centre; a
+    CL head also as PEAK_HEAD."""
+    if model.needs_demo_actions and domain != "robot":
+        raise ValueError(f"{model.config.method} adapts from a demo's actions; {data.split} has {domain} demos without them")
+    results = {"F": [], "C": [], PEAK_HEAD: []}
+    model.eval()
+    for start in range(0, len(pairs), 16):
+        chunk = pairs[start : start + 16]
+        batch = batch_from_pairs(data, chunk, domain, device)
+        for task, (_, query_id) in enumerate(chunk):
+            demo = batch.support[task]
+            with torch.enable_grad():
+                phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(task), inner, training=False)
+            outputs = _predict(model, phi, buffers, batch.query[task : task + 1], demo)
+            target = data.target_centre_W[query_id]
+            for head, position in head_positions(outputs, data, query_id).items():
+                results[head].append(bool(np.linalg.norm(position[:2] - target[:2]) <= SUCCESS_RADIUS))
+    model.train()
+    return {head: float(np.mean(v)) for head, v in results.items() if v}
+
+
+def grid_softmax(logits: torch.Tensor) -> torch.Tensor:
+    """M x M logits -> the probability of each cell."""
+    return torch.softmax(logits.flatten(), 0).reshape(logits.shape)
+
+
+def selection_score(rates: dict[str, float]) -> float:
+    """What picks RUN/best: the best of the model's own heads (F, C), so that the paper's
+    methods are selected as the paper reads them, not by PEAK_HEAD."""
+    return max(rate for head, rate in rates.items() if head != PEAK_HEAD)
+
+
+def head_positions(outputs: dict, data: TaskData, query_id: int) -> dict[str, np.ndarray]:
+    positions = {}
+    if "position" in outputs:
+        positions["F"] = outputs["position"][0].detach().cpu().numpy()
+    if "grid_logits" in outputs:
+        calibration = CameraCalibration(data.robot_K[query_id], data.robot_X_WC[query_id], data.resolution, data.resolution)
+        logits = outputs["grid_logits"][0].cpu()
+        positions["C"] = grid_goal(logits, calibration)
+        positions[PEAK_HEAD] = peak_centroid_goal(grid_softmax(logits), calibration)
+    return positions
+
+
+def grid_goal(grid_scores: torch.Tensor | np.ndarray, calibration: CameraCalibration) -> np.ndarray:
+    """P = T(argmax cell): the CL head's place position on the bin-top plane (Eq. 11)."""
+    grid_size = grid_scores.shape[-1]
+    cell = index_to_cell(int(np.argmax(np.asarray(grid_scores).reshape(-1))), grid_size)
+    return cell_to_world(cell, calibration, BIN_TOP_HEIGHT, grid_size)
+
+
+def peak_centroid_goal(cell_weights: torch.Tensor | np.ndarray, calibration: CameraCalibration) -> np.ndarray:
+    """Our reading of the CL head, beside Eq. 11's (PEAK_HEAD): T at the centre of mass of the
+    head's softmax `cell_weights` (M x M) around their peak (perception.grid.peak_centroid). A
+    bin often spans two cells; the argmax then picks either, and its centre can lie more than
+    8 cm from the bin's (docs/learning_notes.md, session 9)."""
+    weights = np.asarray(cell_weights)
+    return cell_to_world(peak_centroid(weights), calibration, BIN_TOP_HEIGHT, weights.shape[-1])
+
+
+# How a predictor's head name reads an M x M grid of non-negative cell scores into a goal.
+GRID_READINGS = {"C": grid_goal, PEAK_HEAD: peak_centroid_goal}

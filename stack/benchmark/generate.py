@@ -1,0 +1,123 @@
+"""Generating a split of the demonstration benchmark, resumably.
+
+Work is cut into chunks of scenes; each worker process renders a chunk and writes it as its
+own part file (temporary file, then rename), so an interrupted run resumes from the parts
+already on disk and never leaves a half-written one. The parts are merged at the end.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import multiprocessing
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from learned.data.dataset import SCHEMA_VERSION, merge_files, open_dataset, write_episodes
+from perception.grid import GRID_SIZE
+from stack.benchmark.demo_dataset import DEFAULT_SPLITS, jobs_for, render_job
+
+MANIFEST = "manifest.json"
+
+
+def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_per_task: int | None = None,
+                   resolution: int = 128, seed: int = 0, workers: int = 1, chunk: int = 8) -> Path:
+    """Renders a split into `out` (HDF5), resumably; returns `out`. An `out` already complete
+    with the same settings is left as it is."""
+    from tqdm import tqdm
+
+    split = DEFAULT_SPLITS[split_name]
+    split = dataclasses.replace(
+        split,
+        num_tasks=tasks or split.num_tasks,
+        scenes_per_task=scenes_per_task or split.scenes_per_task,
+    )
+    if split.num_tasks < 1 or split.scenes_per_task < (1 if split.support_domain is None else 2):
+        raise ValueError("need at least one task, and two scenes per task in a test split")
+    if not 32 <= resolution <= 512:
+        raise ValueError("the resolution must lie in [32, 512] px")
+    file_attrs = {
+        "schema_version": SCHEMA_VERSION,
+        "split": split.name,
+        "resolution": resolution,
+        "grid_size": GRID_SIZE,
+        "seed": seed,
+        "num_tasks": split.num_tasks,
+        "scenes_per_task": split.scenes_per_task,
+    }
+    out = Path(out)
+    if out.is_file():
+        with open_dataset(out) as existing:
+            if existing.attrs == file_attrs:
+                print(f"{out} is already complete ({len(existing)} episodes)")
+                return out
+        raise ValueError(f"{out} exists with other settings; remove it or choose another --out")
+    parts_dir = out.with_name(out.name + ".parts")
+    parts_dir.mkdir(parents=True, exist_ok=True)
+    manifest = parts_dir / MANIFEST
+    if manifest.is_file() and json.loads(manifest.read_text()) != file_attrs:
+        raise ValueError(f"{parts_dir} holds parts made with other settings; remove it to start over")
+    manifest.write_text(json.dumps(file_attrs))
+
+    jobs = jobs_for(split, seed, resolution)
+    chunks = [jobs[i : i + chunk] for i in range(0, len(jobs), chunk)]
+    part_paths = [parts_dir / f"part_{k:06d}.h5" for k in range(len(chunks))]
+    todo = [(chunk, path, file_attrs) for chunk, path in zip(chunks, part_paths) if not path.is_file()]
+    done_scenes = len(jobs) - sum(len(chunk) for chunk, _, _ in todo)
+    if done_scenes:
+        print(f"resuming: {done_scenes} of {len(jobs)} scenes already on disk")
+    with tqdm(total=len(jobs), initial=done_scenes, desc=f"{split.name} scenes", unit="scene") as progress:
+        if workers > 1 and len(todo) > 1:
+            context = multiprocessing.get_context("spawn")
+            with context.Pool(workers) as pool:
+                for count in pool.imap_unordered(_render_chunk, todo):
+                    progress.update(count)
+        else:
+            for item in todo:
+                progress.update(_render_chunk(item))
+    merge_files(part_paths, out, file_attrs)
+    shutil.rmtree(parts_dir)
+    with open_dataset(out) as dataset:
+        print(f"wrote {out}: {len(dataset)} episodes, {split.num_tasks} tasks")
+    return out
+
+
+def _render_chunk(item) -> int:
+    chunk, path, file_attrs = item
+    episodes = [episode for job in chunk for episode in render_job(job)]
+    write_episodes(path, episodes, file_attrs)
+    return len(chunk)
+
+
+def summarize_split(dataset) -> dict:
+    """Counts of a split's episodes: domains, target shapes and hues, corruptions."""
+    domains = collections.Counter()
+    shapes = collections.Counter()
+    hues = []
+    augmentations = collections.Counter()
+    tasks = set()
+    for index in range(len(dataset)):
+        episode = dataset.episode(index)
+        tasks.add(episode["task_id"])
+        for domain in ("human", "robot"):
+            if f"{domain}_frames" in episode:
+                domains[domain] += 1
+        appearance = episode["task_appearance"]
+        shapes[appearance["shape"]] += 1
+        hues.append(appearance["hue"])
+        if episode["augmentation"]:
+            augmentations[episode["augmentation"]] += 1
+    histogram, _ = np.histogram(hues, bins=12, range=(0.0, 1.0))
+    return {
+        "file": str(dataset.path),
+        **dataset.attrs,
+        "episodes": len(dataset),
+        "tasks": len(tasks),
+        "demos_by_domain": dict(domains),
+        "target_shapes": dict(shapes),
+        "target_hue_histogram_12_bins": histogram.tolist(),
+        "augmentations": dict(augmentations),
+    }

@@ -1,0 +1,139 @@
+"""Seeded random scenes: 3-5 bins and 6-10 distractors in all (the bins other than the
+target count as distractors), no overlaps, every bin inside the robot camera's view and
+inside the arm's top-down reach.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from perception.camera_model import points_in_view
+from stack.sim.camera import camera_intrinsics, camera_pose
+from stack.sim.scenario import (
+    BinSpec,
+    CameraSpec,
+    LooseObjectSpec,
+    Scenario,
+    bin_footprint,
+    object_footprint,
+    polygons_overlap,
+)
+from stack.benchmark.tasks import OBJECT_RGBA, Appearance, distractor_rgba, sample_task, scene_bin_appearances
+
+# Radial band (from the UR5's base axis) in which the arm reaches top-down over a bin's rim
+# with the object in hand, and the bearing band in front of the robot. The band is kept
+# narrow enough that the robot camera frames it tightly: with M = 8, the centre of the true
+# grid cell then lies within 8 cm of the bin centre for 96% of bins (measured on 80 scenes),
+# against 50% with a wider band and view.
+REACH_RADIUS = (0.34, 0.64)
+OBJECT_RADIUS = (0.30, 0.55)
+BEARING = (-math.radians(56), math.radians(56))
+# Clear space around the object to move, so open fingers (10 cm gap, 1.6 cm thick) fit.
+OBJECT_CLEARANCE = 0.06
+ITEM_CLEARANCE = 0.01
+# Outer size (length, width) per bin shape: about the paper's 25 x 17 cm bins.
+BIN_SIZES = {
+    "rectangular": (0.25, 0.17),
+    "striped": (0.25, 0.17),
+    "square": (0.20, 0.20),
+    "round": (0.21, 0.21),
+}
+_MAX_TRIES = 200
+_MAX_LAYOUTS = 80
+
+
+class SamplingError(RuntimeError):
+    pass
+
+
+def sample_scenario(
+    seed: int,
+    num_bins: int | None = None,
+    num_distractors: int | None = None,
+    task: Appearance | None = None,
+    camera: CameraSpec | None = None,
+    extra_cameras: tuple[CameraSpec, ...] = (),
+    held_out: bool = False,
+) -> Scenario:
+    """A scene for `task` (drawn from the seed if None: from the held-out hue bands of the
+    test splits if `held_out`, else from the training distribution), with every bin in view
+    of `camera` (the default robot camera if None) and `extra_cameras`."""
+    rng = np.random.default_rng(seed)
+    num_bins = int(rng.integers(3, 6)) if num_bins is None else num_bins
+    num_distractors = int(rng.integers(6, 11)) if num_distractors is None else num_distractors
+    # A crowded layout can dead-end; start the layout over, from the same generator.
+    for _ in range(_MAX_LAYOUTS):
+        try:
+            return _sample_layout(
+                rng, seed, num_bins, num_distractors, task, camera or CameraSpec(), extra_cameras, held_out
+            )
+        except SamplingError:
+            continue
+    raise SamplingError(f"seed {seed}: found no layout for {num_bins} bins and {num_distractors} distractors")
+
+
+def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cameras, held_out) -> Scenario:
+    num_loose = max(num_distractors - (num_bins - 1), 0)
+    scenario = Scenario(seed=seed, camera=camera)
+    views = [(camera_intrinsics(c), camera_pose(c)) for c in (camera, *extra_cameras)]
+    task = task or sample_task(rng, held_out=held_out)
+    appearances, scenario.target_bin = scene_bin_appearances(rng, task, num_bins)
+    footprints: list[np.ndarray] = []
+    for index, appearance in enumerate(appearances):
+        length, width = BIN_SIZES[appearance.shape]
+        for _ in range(_MAX_TRIES):
+            x, y = _sample_in_band(rng, REACH_RADIUS)
+            candidate = BinSpec(
+                name=f"bin{index}", x=x, y=y, yaw=float(rng.uniform(-math.pi, math.pi)),
+                length=length, width=width, rgba=appearance.rgba, shape=appearance.shape,
+            )
+            corners = bin_footprint(candidate)
+            rim = np.column_stack([corners, np.full(4, candidate.height)])
+            if _is_free(bin_footprint(candidate, ITEM_CLEARANCE), footprints) and (
+                np.all(np.hypot(corners[:, 0], corners[:, 1]) > 0.22)
+                and all(points_in_view(K, X_WC, rim, margin_px=0.015 * K.width) for K, X_WC in views)
+            ):
+                scenario.bins.append(candidate)
+                footprints.append(bin_footprint(candidate, ITEM_CLEARANCE))
+                break
+        else:
+            raise SamplingError(f"seed {seed}: no room for bin {index}")
+    scenario.object = _place_loose(
+        rng, footprints, "object", "box", [0.045, 0.045, 0.06], OBJECT_RGBA,
+        OBJECT_RADIUS, OBJECT_CLEARANCE,
+    )
+    for index in range(num_loose):
+        shape = "box" if rng.uniform() < 0.6 else "cylinder"
+        side = float(rng.uniform(0.03, 0.06))
+        size = [side, float(rng.uniform(0.03, 0.06)) if shape == "box" else side,
+                float(rng.uniform(0.03, 0.07))]
+        scenario.distractors.append(
+            _place_loose(rng, footprints, f"distractor{index}", shape, size, distractor_rgba(rng),
+                         (0.25, 0.75), ITEM_CLEARANCE)
+        )
+    return scenario
+
+
+def _sample_in_band(rng, radius_band) -> tuple[float, float]:
+    radius = rng.uniform(*radius_band)
+    bearing = rng.uniform(*BEARING)
+    return float(radius * math.cos(bearing)), float(radius * math.sin(bearing))
+
+
+def _is_free(footprint: np.ndarray, footprints: list[np.ndarray]) -> bool:
+    return not any(polygons_overlap(footprint, other) for other in footprints)
+
+
+def _place_loose(rng, footprints, name, shape, size, rgba, radius_band, clearance) -> LooseObjectSpec:
+    for _ in range(_MAX_TRIES):
+        x, y = _sample_in_band(rng, radius_band)
+        spec = LooseObjectSpec(
+            name=name, shape=shape, size=size, x=x, y=y,
+            yaw=float(rng.uniform(-math.pi, math.pi)), rgba=rgba,
+        )
+        if _is_free(object_footprint(spec, clearance), footprints):
+            footprints.append(object_footprint(spec, max(clearance, ITEM_CLEARANCE)))
+            return spec
+    raise SamplingError(f"no room for {name}")

@@ -1,0 +1,32 @@
+"""`closed-loop-table`: `pick-to-bin --json` results gathered into a Markdown table (written
+between markers in a page) and a PNG (`stack.reporting.closed_loop_table`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from learned.reporting.markdown import write_between_markers
+from stack.reporting.closed_loop_table import BEGIN, END, gather, markdown, plot
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="closed-loop-table", description=__doc__.split("\n\n")[0])
+    parser.add_argument("results", type=Path, nargs="+")
+    parser.add_argument("--markdown", type=Path, default=Path("docs/results.md"))
+    parser.add_argument("--png", type=Path, default=Path("docs/closed_loop.png"))
+    args = parser.parse_args(argv)
+    try:
+        rows = gather(args.results)
+    except ValueError as error:
+        print(f"closed_loop_table: error: {error}", file=sys.stderr)
+        return 2
+    write_between_markers(args.markdown, markdown(rows), BEGIN, END)
+    plot(rows, args.png)
+    print(f"wrote {len(rows)} rows to {args.markdown} and {args.png}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,168 @@
+"""`pick-to-bin`: run seeded pick-to-bin episodes with a chosen goal predictor."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+from learned.predictors.interface import GoalPredictor
+from learned.predictors.registry import builtin_goal_predictors
+from stack.cli.common import add_predictor_options, predictor_from_args
+from stack.reporting.episodes import summarize
+from perception.augment import AUGMENTATIONS
+from stack.benchmark.demo_source import demonstration_for, demonstration_from_file
+from stack.sim.episode import EpisodeResult, run_episode
+from stack.sim.scenario import CameraSpec, Scenario, ScenarioError, load_scenario
+from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
+from stack.sim.station import DEFAULT_TIME_STEP
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="pick-to-bin",
+        description="A UR5 picks an object and puts it in the bin a goal predictor chooses.",
+    )
+    parser.add_argument("--predictor", default="mlma-daml++",
+                        help="registry name or module:Class (default: MLMA-DAML++ from the shipped checkpoint)")
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0, help="scene seed of the first episode")
+    parser.add_argument("--scenario", type=Path, help="a scenario YAML instead of sampled scenes")
+    parser.add_argument("--appearances", choices=("held-out", "training"), default="held-out",
+                        help="target bins of sampled scenes: the test splits' held-out hues (default) or training ones")
+    parser.add_argument("--json", type=Path, help="write per-episode results and a summary here")
+    parser.add_argument("--html", type=Path, help="save Meshcat's recording as one HTML file")
+    parser.add_argument("--no-meshcat", action="store_true", help="no live Meshcat (batch runs)")
+    parser.add_argument("--plot", type=Path, help="PNG of joint positions and velocities with their limits")
+    parser.add_argument("--time-step", type=float, default=DEFAULT_TIME_STEP)
+    parser.add_argument("--demo-domain", choices=("human", "robot"),
+                        help="domain of the demo for predictors that need one (default: human)")
+    parser.add_argument("--noise", choices=AUGMENTATIONS, help="corrupt the demo as test2 does")
+    parser.add_argument("--demo", metavar="FILE.h5:INDEX",
+                        help="use this stored demo (its task sets the target bin of every sampled scene)")
+    add_predictor_options(parser)
+    parser.add_argument("--list-predictors", action="store_true")
+    return parser.parse_args(argv)
+
+
+def camera_for(predictor: GoalPredictor, camera: CameraSpec) -> CameraSpec:
+    """The robot camera, rendering at the learned predictor's input size when it has one."""
+    resolution = getattr(predictor, "resolution", None)
+    if resolution is None:
+        return camera
+    return dataclasses.replace(camera, width=resolution, height=resolution)
+
+
+def scenario_for(args, predictor: GoalPredictor, fixed: Scenario | None, seed: int, task=None) -> Scenario:
+    if fixed is not None:
+        return dataclasses.replace(fixed, camera=camera_for(predictor, fixed.camera))
+    camera = camera_for(predictor, CameraSpec())
+    return sample_scenario(seed, task=task, camera=camera, held_out=args.appearances == "held-out")
+
+
+def html_path_for(base: Path, seed: int, episodes: int) -> Path:
+    return base if episodes == 1 else base.with_name(f"{base.stem}_seed{seed}{base.suffix}")
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if args.list_predictors:
+        for name, description in builtin_goal_predictors().items():
+            print(f"{name:16s} {description}")
+        return 0
+    try:
+        if args.episodes < 1:
+            raise ValueError("--episodes must be at least 1")
+        if not 0.0005 <= args.time_step <= 0.01:
+            raise ValueError("--time-step must lie in [0.0005, 0.01] s")
+        predictor = predictor_from_args(args)
+        fixed_scenario = load_scenario(args.scenario) if args.scenario else None
+        stored_demo, stored_task = None, None
+        if args.demo:
+            if args.scenario or args.noise:
+                raise ValueError("--demo sets the task of sampled scenes; it does not combine with --scenario or --noise")
+            stored_demo, stored_task = demonstration_from_file(args.demo, args.demo_domain)
+        meshcat = None
+        if args.html or not args.no_meshcat:
+            from pydrake.geometry import Meshcat, MeshcatParams
+
+            meshcat = Meshcat(MeshcatParams(host="localhost"))
+            meshcat.SetCameraPose([1.5, -1.1, 1.1], [0.4, 0.0, 0.1])
+            if not args.no_meshcat:
+                print(f"Meshcat: {meshcat.web_url()}", flush=True)
+        results = []
+        for index in range(args.episodes):
+            seed = args.seed + index
+            scenario = scenario_for(args, predictor, fixed_scenario, seed, stored_task)
+            if meshcat is not None:
+                meshcat.Delete()
+            demonstration = stored_demo
+            if predictor.needs_demonstration and demonstration is None:
+                demonstration = demonstration_for(scenario, args.demo_domain or "human", args.noise)
+            plot = html_path_for(args.plot, scenario.seed, args.episodes) if args.plot else None
+            result = run_episode(
+                scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot
+            )
+            results.append(result)
+            print(format_result(index, args.episodes, result), flush=True)
+            if args.html:
+                path = html_path_for(args.html, scenario.seed, args.episodes)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(meshcat.StaticHtml())
+        summary = summarize(results)
+        low, high = summary["success_rate_95ci"]
+        print(
+            f"{args.predictor}: {summary['successes']}/{summary['episodes']} succeeded "
+            f"({100 * summary['success_rate']:.0f}%, 95% CI {100 * low:.0f}-{100 * high:.0f}%)"
+        )
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            payload = {
+                "predictor": args.predictor,
+                "command": "pick-to-bin " + " ".join(sys.argv[1:] if argv is None else argv),
+                "settings": {
+                    "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+                    "head": getattr(predictor, "head", None),
+                    "demo_domain": (stored_demo.domain if stored_demo else args.demo_domain or "human")
+                    if predictor.needs_demonstration else None,
+                    "demo_file": args.demo,
+                    "noise": args.noise,
+                    "appearances": None if args.scenario else args.appearances,
+                    "first_seed": args.seed,
+                },
+                "summary": summary,
+                "episodes": [dataclasses.asdict(r) for r in results],
+            }
+            args.json.write_text(json.dumps(payload, indent=2))
+        if meshcat is not None and not args.no_meshcat and sys.stdin.isatty():
+            print("Meshcat keeps serving the recording; press Ctrl+C to quit.")
+            while True:
+                time.sleep(1.0)
+    except KeyboardInterrupt:
+        return 0
+    except (ScenarioError, SamplingError, ValueError, FileNotFoundError, OSError) as error:
+        print(f"pick-to-bin: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def format_result(index: int, count: int, result: EpisodeResult) -> str:
+    goal = "none" if result.goal_W is None else "[" + ", ".join(f"{v:.3f}" for v in result.goal_W) + "]"
+    outcome = "success" if result.success else f"FAILED ({result.failure_reason})"
+    timing = f"plan {result.planning_time_s:.2f} s"
+    if result.simulated_time_s > 0:
+        timing += (
+            f", sim {result.simulated_time_s:.1f} s in {result.simulation_wall_time_s:.1f} s "
+            f"(RTF {result.real_time_factor:.1f})"
+        )
+    return (
+        f"episode {index + 1}/{count} seed {result.seed}: {outcome}; target bin "
+        f"{result.target_bin}, goal {goal}; {timing}"
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""The closed-loop table: `pick-to-bin --json` results gathered into docs/results.md and a PNG,
+one row per predictor (and head), one column per demo kind, each cell with its command.
+
+    pick-to-bin --predictor color-match --episodes 100 --seed 2000 --no-meshcat \
+        --demo-domain human --json out/closed_loop/color-match_human.json
+    closed-loop-table out/closed_loop/*.json --markdown docs/results.md \
+        --png docs/closed_loop.png
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+BEGIN = "<!-- closed-loop table: begin -->"
+END = "<!-- closed-loop table: end -->"
+COLUMNS = (("human", "human demo"), ("noisy", "noisy human demo"), ("robot", "robot demo"), ("none", "no demo"))
+
+
+def column_of(settings: dict) -> str:
+    domain = settings.get("demo_domain")
+    if domain is None:
+        return "none"
+    return "noisy" if domain == "human" and settings.get("noise") else domain
+
+
+def gather(paths: list[Path]) -> dict[str, dict[str, dict]]:
+    """row label -> column -> {"summary", "command"}; a later file for the same cell wins."""
+    rows: dict[str, dict[str, dict]] = {}
+    for path in paths:
+        try:
+            payload = json.loads(path.read_text())
+            settings = payload["settings"]
+        except (OSError, json.JSONDecodeError, KeyError) as error:
+            raise ValueError(f"{path}: not a pick-to-bin --json result ({error})") from None
+        label = payload["predictor"] + (f" ({settings['head']})" if settings.get("head") else "")
+        rows.setdefault(label, {})[column_of(settings)] = {"summary": payload["summary"], "command": payload["command"]}
+    return rows
+
+
+def format_cell(entry: dict | None) -> str:
+    if entry is None:
+        return "-"
+    s = entry["summary"]
+    low, high = s["success_rate_95ci"]
+    return f"{s['successes']}/{s['episodes']} ({100 * s['success_rate']:.0f}%, CI {100 * low:.0f}-{100 * high:.0f})"
+
+
+def markdown(rows: dict[str, dict[str, dict]]) -> str:
+    lines = [BEGIN, "", "| predictor | " + " | ".join(title for _, title in COLUMNS) + " |",
+             "|---|" + "---|" * len(COLUMNS)]
+    for label, cells in rows.items():
+        lines.append(f"| {label} | " + " | ".join(format_cell(cells.get(key)) for key, _ in COLUMNS) + " |")
+    lines += ["", "Commands (one per cell):", ""]
+    for label, cells in rows.items():
+        for key, _ in COLUMNS:
+            if key in cells:
+                lines.append(f"- {label}, {key}: `{cells[key]['command']}`")
+    lines += ["", END]
+    return "\n".join(lines)
+
+
+def plot(rows: dict[str, dict[str, dict]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    labels = list(rows)
+    figure, axis = plt.subplots(figsize=(10, 0.5 * len(labels) + 1.5))
+    width = 0.8 / len(COLUMNS)
+    for index, (key, title) in enumerate(COLUMNS):
+        rates, errors = [], [[], []]
+        for label in labels:
+            entry = rows[label].get(key)
+            rate = entry["summary"]["success_rate"] if entry else np.nan
+            low, high = entry["summary"]["success_rate_95ci"] if entry else (np.nan, np.nan)
+            rates.append(100 * rate)
+            # Wilson bounds can sit a rounding error inside the rate at 0% and 100%.
+            errors[0].append(max(0.0, 100 * (rate - low)) if entry else np.nan)
+            errors[1].append(max(0.0, 100 * (high - rate)) if entry else np.nan)
+        axis.barh(np.arange(len(labels)) + index * width, rates, width, xerr=errors, label=title, capsize=2)
+    axis.set_yticks(np.arange(len(labels)) + width * (len(COLUMNS) - 1) / 2, labels)
+    axis.invert_yaxis()
+    axis.set_xlim(0, 100)
+    axis.set_xlabel("closed-loop success (%), 95% Wilson interval")
+    axis.legend(loc="lower right")
+    axis.grid(axis="x", alpha=0.3)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

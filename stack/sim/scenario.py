@@ -1,0 +1,256 @@
+"""Typed scene descriptions, loaded from YAML with `yaml_load_typed` like the manipulation
+course's Scenario, and checked so that a mistake names the field that holds it.
+
+World frame W: origin at the UR5's base on the table top (z = 0), x pointing away from the
+robot over the table.
+"""
+
+# No `from __future__ import annotations`: yaml_load_typed reads the field types at run time.
+
+import dataclasses
+import math
+import typing
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.yaml import yaml_dump_typed, yaml_load, yaml_load_typed
+
+from perception.camera_model import REALSENSE_D435_SQUARE
+
+# A joint configuration with the gripper pointing down over the near table, out of the
+# camera's view of the bins.
+UR5_HOME_POSITIONS = [0.0, -2.0, 1.9, -1.47, -1.5708, 0.0]
+LOOSE_OBJECT_SHAPES = ("box", "cylinder")
+
+# The bin shapes the scene builder knows (stack/sim/scene.py).
+BIN_SHAPES = ("rectangular", "square", "round", "striped")
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be built; the message names the offending field."""
+
+
+@dataclasses.dataclass
+class BinSpec:
+    """An open-top bin welded to the table; (x, y) is its centre, yaw about +z."""
+
+    name: str = "bin"
+    x: float = 0.5
+    y: float = 0.0
+    yaw: float = 0.0
+    length: float = 0.25
+    width: float = 0.17
+    height: float = 0.08
+    wall_thickness: float = 0.008
+    rgba: typing.List[float] = dataclasses.field(default_factory=lambda: [0.8, 0.2, 0.2, 1.0])
+    shape: str = "rectangular"
+
+
+@dataclasses.dataclass
+class LooseObjectSpec:
+    """A free rigid body on the table. size: box (x, y, z) or cylinder (diameter, -, height)."""
+
+    name: str = "object"
+    shape: str = "box"
+    size: typing.List[float] = dataclasses.field(default_factory=lambda: [0.045, 0.045, 0.06])
+    x: float = 0.4
+    y: float = 0.0
+    yaw: float = 0.0
+    mass: float = 0.1
+    rgba: typing.List[float] = dataclasses.field(default_factory=lambda: [0.9, 0.9, 0.1, 1.0])
+
+
+@dataclasses.dataclass
+class CameraSpec:
+    """A pinhole RGB-D camera at `eye` looking at `target`: by default the robot camera, a
+    RealSense D435 lens (square centre crop) above the far end of the table."""
+
+    width: int = 128
+    height: int = 128
+    horizontal_fov_deg: float = math.degrees(REALSENSE_D435_SQUARE.horizontal_fov())
+    eye: typing.List[float] = dataclasses.field(default_factory=lambda: [0.8, 0.0, 1.38])
+    target: typing.List[float] = dataclasses.field(default_factory=lambda: [0.41, 0.0, 0.0])
+    depth_range: typing.List[float] = dataclasses.field(default_factory=lambda: [0.105, 3.0])
+
+
+@dataclasses.dataclass
+class Scenario:
+    seed: int = 0
+    table_size: typing.List[float] = dataclasses.field(default_factory=lambda: [1.3, 1.6])
+    table_rgba: typing.List[float] = dataclasses.field(
+        default_factory=lambda: [0.55, 0.45, 0.35, 1.0]
+    )
+    ur5_initial_positions: typing.List[float] = dataclasses.field(
+        default_factory=lambda: list(UR5_HOME_POSITIONS)
+    )
+    bins: typing.List[BinSpec] = dataclasses.field(default_factory=list)
+    target_bin: int = 0
+    object: LooseObjectSpec = dataclasses.field(default_factory=LooseObjectSpec)
+    distractors: typing.List[LooseObjectSpec] = dataclasses.field(default_factory=list)
+    camera: CameraSpec = dataclasses.field(default_factory=CameraSpec)
+
+    @property
+    def target(self) -> BinSpec:
+        return self.bins[self.target_bin]
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Reads and validates a scenario YAML file; raises ScenarioError naming the field."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"scenario file not found: {path}")
+    return scenario_from_yaml_text(path.read_text(), source=str(path))
+
+
+def scenario_from_yaml_text(text: str, source: str = "<string>") -> Scenario:
+    try:
+        raw = yaml_load(data=text)
+    except Exception as error:  # yaml's parser errors carry the line; keep only the message
+        raise ScenarioError(f"{source}: not valid YAML: {error}") from None
+    if raw is None:
+        raw = {}
+    _check_against_schema(raw, Scenario, path="", source=source)
+    scenario = yaml_load_typed(schema=Scenario, data=text)
+    validate_scenario(scenario, source=source)
+    return scenario
+
+
+def scenario_to_yaml_text(scenario: Scenario) -> str:
+    return yaml_dump_typed(scenario)
+
+
+def _check_against_schema(value, schema, path: str, source: str) -> None:
+    """Type-checks raw YAML against a dataclass schema so errors can name the field."""
+    where = path or "scenario"
+    origin = typing.get_origin(schema)
+    if dataclasses.is_dataclass(schema):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{source}: field '{where}' must be a mapping")
+        hints = typing.get_type_hints(schema)
+        for key, item in value.items():
+            if key not in hints:
+                raise ScenarioError(f"{source}: unknown field '{_join(path, key)}'")
+            _check_against_schema(item, hints[key], _join(path, key), source)
+    elif origin in (list, typing.List):
+        if not isinstance(value, list):
+            raise ScenarioError(f"{source}: field '{where}' must be a list")
+        (item_schema,) = typing.get_args(schema)
+        for index, item in enumerate(value):
+            _check_against_schema(item, item_schema, f"{path}[{index}]", source)
+    elif schema is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{source}: field '{where}' must be a number, got {value!r}")
+    elif schema is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{source}: field '{where}' must be an integer, got {value!r}")
+    elif schema is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{source}: field '{where}' must be a string, got {value!r}")
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
+    """Checks values that types cannot: sizes, counts, ranges, overlaps."""
+
+    def fail(message: str) -> typing.NoReturn:
+        raise ScenarioError(f"{source}: {message}")
+
+    def check_vector(field: str, values, length: int, positive: bool = False) -> None:
+        if len(values) != length:
+            fail(f"field '{field}' needs {length} numbers, got {len(values)}")
+        if not all(math.isfinite(v) for v in values):
+            fail(f"field '{field}' has a value that is not finite")
+        if positive and not all(v > 0 for v in values):
+            fail(f"field '{field}' must be positive")
+
+    def check_rgba(field: str, rgba) -> None:
+        check_vector(field, rgba, 4)
+        if not all(0.0 <= c <= 1.0 for c in rgba):
+            fail(f"field '{field}' must lie in [0, 1]")
+
+    check_vector("table_size", scenario.table_size, 2, positive=True)
+    check_rgba("table_rgba", scenario.table_rgba)
+    check_vector("ur5_initial_positions", scenario.ur5_initial_positions, 6)
+    if not 1 <= len(scenario.bins) <= 8:
+        fail(f"field 'bins' needs 1 to 8 bins, got {len(scenario.bins)}")
+    if not 0 <= scenario.target_bin < len(scenario.bins):
+        fail(f"field 'target_bin' is {scenario.target_bin} but there are {len(scenario.bins)} bins")
+    for index, bin_spec in enumerate(scenario.bins):
+        field = f"bins[{index}]"
+        for name in ("x", "y", "yaw"):
+            if not math.isfinite(getattr(bin_spec, name)):
+                fail(f"field '{field}.{name}' is not finite")
+        for name in ("length", "width", "height", "wall_thickness"):
+            if not getattr(bin_spec, name) > 0:
+                fail(f"field '{field}.{name}' must be positive")
+        if 2 * bin_spec.wall_thickness >= min(bin_spec.length, bin_spec.width):
+            fail(f"field '{field}.wall_thickness' leaves no inside")
+        if bin_spec.shape == "round" and bin_spec.length != bin_spec.width:
+            fail(f"field '{field}.width' of a round bin must equal its length (the diameter)")
+        check_rgba(f"{field}.rgba", bin_spec.rgba)
+        if bin_spec.shape not in BIN_SHAPES:
+            fail(f"field '{field}.shape' must be one of {BIN_SHAPES}, got '{bin_spec.shape}'")
+    loose = [("object", scenario.object)] + [
+        (f"distractors[{i}]", spec) for i, spec in enumerate(scenario.distractors)
+    ]
+    for field, spec in loose:
+        check_vector(f"{field}.size", spec.size, 3, positive=True)
+        check_rgba(f"{field}.rgba", spec.rgba)
+        if not spec.mass > 0:
+            fail(f"field '{field}.mass' must be positive")
+        if spec.shape not in LOOSE_OBJECT_SHAPES:
+            fail(f"field '{field}.shape' must be one of {LOOSE_OBJECT_SHAPES}, got '{spec.shape}'")
+        for name in ("x", "y", "yaw"):
+            if not math.isfinite(getattr(spec, name)):
+                fail(f"field '{field}.{name}' is not finite")
+    camera = scenario.camera
+    if camera.width < 16 or camera.height < 16:
+        fail("field 'camera.width'/'camera.height' must be at least 16 pixels")
+    if not 1.0 < camera.horizontal_fov_deg < 170.0:
+        fail("field 'camera.horizontal_fov_deg' must lie in (1, 170)")
+    check_vector("camera.eye", camera.eye, 3)
+    check_vector("camera.target", camera.target, 3)
+    check_vector("camera.depth_range", camera.depth_range, 2, positive=True)
+    if camera.depth_range[0] >= camera.depth_range[1]:
+        fail("field 'camera.depth_range' must be increasing")
+    footprints = [(f"bins[{i}]", bin_footprint(b)) for i, b in enumerate(scenario.bins)]
+    footprints += [(field, object_footprint(spec)) for field, spec in loose]
+    for i in range(len(footprints)):
+        for j in range(i + 1, len(footprints)):
+            if polygons_overlap(footprints[i][1], footprints[j][1]):
+                fail(f"'{footprints[i][0]}' overlaps '{footprints[j][0]}'")
+
+
+def rectangle_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
+    """Corners (4 x 2) of a yawed rectangle centred at (x, y)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    half = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * [length / 2, width / 2]
+    return half @ np.array([[c, s], [-s, c]]) + [x, y]
+
+
+def bin_footprint(bin_spec: BinSpec, margin: float = 0.0) -> np.ndarray:
+    return rectangle_corners(
+        bin_spec.x, bin_spec.y, bin_spec.yaw, bin_spec.length + 2 * margin, bin_spec.width + 2 * margin
+    )
+
+
+def object_footprint(spec: LooseObjectSpec, margin: float = 0.0) -> np.ndarray:
+    # A cylinder's footprint is taken as its bounding square: conservative for overlaps.
+    return rectangle_corners(
+        spec.x, spec.y, spec.yaw, spec.size[0] + 2 * margin, spec.size[1] + 2 * margin
+    )
+
+
+def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Separating-axis test for two convex polygons given as corner arrays."""
+    for polygon in (a, b):
+        edges = np.roll(polygon, -1, axis=0) - polygon
+        for edge in edges:
+            axis = np.array([-edge[1], edge[0]])
+            projection_a, projection_b = a @ axis, b @ axis
+            if projection_a.max() <= projection_b.min() or projection_b.max() <= projection_a.min():
+                return False
+    return True

@@ -1,0 +1,230 @@
+"""Adds the UR5, the gripper, the table, the bins and the loose objects of a Scenario to a
+MultibodyPlant. The same functions build the simulation plant and the planner's plants, so
+both see identical geometry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import (
+    AddCompliantHydroelasticProperties,
+    AddContactMaterial,
+    AddRigidHydroelasticProperties,
+    Box,
+    CollisionFilterDeclaration,
+    Cylinder,
+    GeometrySet,
+    ProximityProperties,
+)
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
+from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, SpatialInertia, UnitInertia
+
+from stack.sim.scenario import BinSpec, LooseObjectSpec, Scenario
+from stack.sim.ur5_description import ur5_urdf_path
+
+GRIPPER_SDF = Path(__file__).resolve().parents[1] / "models" / "wsg50_gripper.sdf"
+GRIPPER_FINGER_JOINTS = ("left_finger_slider", "right_finger_slider")
+GRIPPER_OPEN_HALF_GAP = 0.05
+TABLE_THICKNESS = 0.05
+# Where the table's far edge sits relative to the robot base (robot stands at the near edge).
+TABLE_NEAR_EDGE_X = -0.25
+_FRICTION = CoulombFriction(static_friction=1.0, dynamic_friction=1.0)
+# The package's collision meshes act as convex hulls, which overlap or nearly touch at
+# ordinary poses where the real, rounded links are clear: the wrist links among themselves,
+# and the upper arm's shoulder end over the base (1.4 cm apart with the arm over a bin).
+# Pairs within a group are not checked for self-collision.
+_UR5_SELF_COLLISION_FILTER_GROUPS = (
+    ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", "ee_link"),
+    ("base_link", "shoulder_link", "upper_arm_link"),
+)
+
+
+@dataclasses.dataclass
+class RobotModels:
+    ur5: ModelInstanceIndex
+    gripper: ModelInstanceIndex
+
+
+def add_robot(plant: MultibodyPlant, *, fingers_welded_open: bool = False) -> RobotModels:
+    """UR5 welded to the world at its base, the gripper welded to `tool0`.
+
+    With `fingers_welded_open` the finger sliders are replaced by welds at the open width:
+    the planner's plants then have exactly the six arm joints as positions.
+    """
+    from pydrake.multibody.parsing import Parser
+
+    parser = Parser(plant)
+    parser.SetAutoRenaming(False)
+    (ur5,) = parser.AddModels(str(ur5_urdf_path()))
+    (gripper,) = parser.AddModels(str(GRIPPER_SDF))
+    plant.WeldFrames(
+        plant.GetFrameByName("tool0", ur5), plant.GetFrameByName("body", gripper), RigidTransform()
+    )
+    if fingers_welded_open:
+        body = plant.GetBodyByName("body", gripper)
+        finger_joint_list = [plant.GetJointByName(name, gripper) for name in GRIPPER_FINGER_JOINTS]
+        finger_joint_indices = {joint.index() for joint in finger_joint_list}
+        # GetJointActuatorIndices(model) is empty before Finalize(): scan every index.
+        actuators = [
+            plant.get_joint_actuator(JointActuatorIndex(i)) for i in range(plant.num_actuators())
+        ]
+        for actuator in actuators:
+            if actuator.joint().index() in finger_joint_indices:
+                plant.RemoveJointActuator(actuator)
+        for joint, sign in zip(finger_joint_list, (-1.0, 1.0)):
+            finger = joint.child_body()
+            X_BJ = joint.frame_on_parent().GetFixedPoseInBodyFrame()
+            plant.RemoveJoint(joint)
+            plant.WeldFrames(
+                body.body_frame(),
+                finger.body_frame(),
+                X_BJ @ RigidTransform([sign * GRIPPER_OPEN_HALF_GAP, 0.0, 0.0]),
+            )
+    return RobotModels(ur5=ur5, gripper=gripper)
+
+
+def filter_robot_self_collisions(plant: MultibodyPlant, scene_graph, models: RobotModels) -> None:
+    """Declares the wrist-cluster self-collision filter (call after Finalize)."""
+    manager = scene_graph.collision_filter_manager()
+    for group in _UR5_SELF_COLLISION_FILTER_GROUPS:
+        geometries = GeometrySet()
+        for link_name in group:
+            body = plant.GetBodyByName(link_name, models.ur5)
+            geometries.Add(plant.GetCollisionGeometriesForBody(body))
+        manager.Apply(CollisionFilterDeclaration().ExcludeWithin(geometries))
+
+
+def add_table(plant: MultibodyPlant, scenario: Scenario) -> None:
+    length, width = scenario.table_size
+    X_WT = RigidTransform([TABLE_NEAR_EDGE_X + length / 2, 0.0, -TABLE_THICKNESS / 2])
+    shape = Box(length, width, TABLE_THICKNESS)
+    plant.RegisterVisualGeometry(plant.world_body(), X_WT, shape, "table", scenario.table_rgba)
+    plant.RegisterCollisionGeometry(plant.world_body(), X_WT, shape, "table", _rigid_properties())
+
+
+def add_bin(plant: MultibodyPlant, bin_spec: BinSpec, name: str) -> None:
+    """An open-top bin welded to the world: a floor and walls (16 panels when round); a
+    striped bin wears two white bands around its walls."""
+    X_WB = bin_pose(bin_spec)
+    t, height = bin_spec.wall_thickness, bin_spec.height
+    panels = []  # (name, X_BP, size)
+    if bin_spec.shape == "round":
+        radius = bin_spec.length / 2
+        panels.append(("floor", RigidTransform([0.0, 0.0, t / 2]), Cylinder(radius, t)))
+        count = 16
+        chord = 2 * radius * math.tan(math.pi / count) + t
+        for k in range(count):
+            angle = 2 * math.pi * k / count
+            X_BP = RigidTransform(
+                RotationMatrix.MakeZRotation(angle),
+                [(radius - t / 2) * math.cos(angle), (radius - t / 2) * math.sin(angle), height / 2],
+            )
+            panels.append((f"wall_{k}", X_BP, Box(t, chord, height)))
+    else:
+        length, width = bin_spec.length, bin_spec.width
+        panels += [
+            ("floor", RigidTransform([0.0, 0.0, t / 2]), Box(length, width, t)),
+            ("wall_px", RigidTransform([length / 2 - t / 2, 0.0, height / 2]), Box(t, width, height)),
+            ("wall_nx", RigidTransform([-length / 2 + t / 2, 0.0, height / 2]), Box(t, width, height)),
+            ("wall_py", RigidTransform([0.0, width / 2 - t / 2, height / 2]), Box(length - 2 * t, t, height)),
+            ("wall_ny", RigidTransform([0.0, -width / 2 + t / 2, height / 2]), Box(length - 2 * t, t, height)),
+        ]
+    for panel, X_BP, shape in panels:
+        X_WP = X_WB @ X_BP
+        plant.RegisterVisualGeometry(plant.world_body(), X_WP, shape, f"{name}/{panel}", bin_spec.rgba)
+        plant.RegisterCollisionGeometry(
+            plant.world_body(), X_WP, shape, f"{name}/{panel}", _rigid_properties()
+        )
+    if bin_spec.shape == "striped":
+        _add_stripes(plant, bin_spec, name, X_WB)
+
+
+def _add_stripes(plant: MultibodyPlant, bin_spec: BinSpec, name: str, X_WB: RigidTransform) -> None:
+    length, width, height = bin_spec.length, bin_spec.width, bin_spec.height
+    band, offset = 0.012, 0.001
+    for level, z in enumerate((0.3 * height, 0.7 * height)):
+        for side, (center, size) in enumerate(
+            (
+                ((length / 2 + offset, 0.0, z), (0.002, width, band)),
+                ((-length / 2 - offset, 0.0, z), (0.002, width, band)),
+                ((0.0, width / 2 + offset, z), (length, 0.002, band)),
+                ((0.0, -width / 2 - offset, z), (length, 0.002, band)),
+            )
+        ):
+            plant.RegisterVisualGeometry(
+                plant.world_body(), X_WB @ RigidTransform(center), Box(*size),
+                f"{name}/stripe_{level}_{side}", [0.95, 0.95, 0.95, 1.0],
+            )
+
+
+def bin_pose(bin_spec: BinSpec) -> RigidTransform:
+    """X_WB: bin frame at the centre of its floor's underside, on the table."""
+    return RigidTransform(RotationMatrix.MakeZRotation(bin_spec.yaw), [bin_spec.x, bin_spec.y, 0.0])
+
+
+def loose_object_shape(spec: LooseObjectSpec):
+    if spec.shape == "cylinder":
+        return Cylinder(spec.size[0] / 2, spec.size[2])
+    return Box(*spec.size)
+
+
+def loose_object_resting_pose(spec: LooseObjectSpec) -> RigidTransform:
+    """X_WO of an object standing on the table (its frame at its centre)."""
+    return RigidTransform(RollPitchYaw(0.0, 0.0, spec.yaw), [spec.x, spec.y, spec.size[2] / 2])
+
+
+def add_loose_object(
+    plant: MultibodyPlant,
+    spec: LooseObjectSpec,
+    name: str,
+    *,
+    compliant: bool = False,
+    weld_to=None,
+    X_FO: RigidTransform | None = None,
+):
+    """A rigid body for `spec`. Free by default; welded to frame `weld_to` at X_FO if given.
+
+    `compliant` gives it compliant-hydroelastic contact: the measured way to keep a stable
+    two-finger grasp at a few-millisecond step.
+    """
+    instance = plant.AddModelInstance(name)
+    shape = loose_object_shape(spec)
+    if spec.shape == "cylinder":
+        unit_inertia = UnitInertia.SolidCylinder(spec.size[0] / 2, spec.size[2], [0.0, 0.0, 1.0])
+    else:
+        unit_inertia = UnitInertia.SolidBox(*spec.size)
+    body = plant.AddRigidBody(
+        name, instance, SpatialInertia(spec.mass, np.zeros(3), unit_inertia)
+    )
+    plant.RegisterVisualGeometry(body, RigidTransform(), shape, name, spec.rgba)
+    properties = ProximityProperties()
+    AddContactMaterial(friction=_FRICTION, properties=properties)
+    if compliant:
+        AddCompliantHydroelasticProperties(
+            resolution_hint=0.01, hydroelastic_modulus=5e6, properties=properties
+        )
+    plant.RegisterCollisionGeometry(body, RigidTransform(), shape, name, properties)
+    if weld_to is not None:
+        plant.WeldFrames(weld_to, body.body_frame(), X_FO or RigidTransform())
+    return body
+
+
+def add_static_scene(plant: MultibodyPlant, scenario: Scenario) -> None:
+    """Table and bins, which never move."""
+    add_table(plant, scenario)
+    for index, bin_spec in enumerate(scenario.bins):
+        add_bin(plant, bin_spec, f"bin{index}")
+
+
+def _rigid_properties() -> ProximityProperties:
+    properties = ProximityProperties()
+    AddContactMaterial(friction=_FRICTION, properties=properties)
+    # The hint is needed by round shapes (a round bin's floor) and ignored by boxes.
+    AddRigidHydroelasticProperties(resolution_hint=0.02, properties=properties)
+    return properties
+
