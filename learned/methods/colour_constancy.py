@@ -3,7 +3,7 @@
 Test Set 2 casts some demos with a per-channel gain and offset (one for all frames). The
 target bin's hue then moves as far as the near-colour negatives'. On the noisy validation
 split the shipped model's C head scored 58% on such demos, and 88% when it read the colours of
-each demo's clean twin (docs/learning_notes.md, session 8). A single demo cannot be undone by
+each demo's clean twin. A single demo cannot be undone by
 a fixed rule: its table, background and lighting vary too. But some of the scene is known: the
 object is yellow, tables and backgrounds are greyish, bins are saturated. So a small CNN,
 trained on the training split's demos with random casts at the paper's enhancement levels,

@@ -139,10 +139,10 @@ def descriptor_frames(frames: torch.Tensor, noise_sigma: float) -> torch.Tensor:
     """A demo's frames (T x 3 x H x W) as their colour is read: the same tensor when the demo
     is clean, else a copy whose first frame, the one the target's descriptor is pooled from, is
     denoised. The descriptor pools only a cell or two of a shaded bin floor, where pixel noise
-    scrambles the hue (docs/learning_notes.md, session 7). First, each pixel is averaged over
+    scrambles the hue. First, each pixel is averaged over
     the frames that agree with the first within 3 noise sigmas (over the 3 channels): those saw
     the same surface, and the noise of their mean falls with the square root of their count.
-    Then a bilateral filter with a colour scale of 3 of the remaining sigmas (session 8)."""
+    Then a bilateral filter with a colour scale of 3 of the remaining sigmas."""
     if noise_sigma <= CLEAN_DEMO_NOISE:
         return frames
     first = frames[0]
@@ -159,7 +159,7 @@ def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: i
     median-filtered first frame by more than 4 noise sigmas: noise alone seldom moves a pixel
     that far, and the object is not in the first frame, so the filter loses nothing of it. The
     test that the colour was not there before reads the median-filtered first frame too, so a
-    lone noisy pixel of the object's hue cannot veto the cell (session 8).
+    lone noisy pixel of the object's hue cannot veto the cell.
     3 x H x W -> H/p x W/p."""
 
     def of_hue(image):

@@ -62,9 +62,8 @@ ABLATION_ROWS = (
 TABLE_ROWS = MAIN_ROWS + ABLATION_ROWS
 
 # The CPU table config, on 128 px data: 32 channels, batch 8, 9.5-20 minutes a run on one core
-# for most rows (the n = 7 rows take 54-63), so that two runs share the 2 cores and the tables fit
-# in sessions, not weeks. 1000 iterations: MLMA-DAML++'s validation levels there (docs/configs.md,
-# section 1).
+# for most rows (the n = 7 rows take 54-63), so that two runs share the 2 cores. 1000 iterations:
+# MLMA-DAML++'s validation levels there (docs/configs.md).
 CPU_TABLE_CONFIG = ("--iterations", "1000", "--batch", "8", "--save-every", "100", "--channels", "32")
 
 
@@ -106,8 +105,8 @@ def evaluated_checkpoint(eval_json: Path) -> Path | None:
 def eval_commands(row: TableRow, seed: int, args) -> list[list[str]]:
     directory = run_directory(args.runs, row, seed)
     # The paper's protocol: train the set number of iterations, then test the final weights.
-    # RUN/best, chosen on 64 validation pairs, read steps 100-300 whose regression heads had
-    # not learned yet (docs/learning_notes.md, session 15); it stays for users, not the tables.
+    # RUN/best, chosen on 64 validation pairs, often holds steps 100-300, where the regression
+    # heads have not learned yet; it is kept for users, not read by the tables.
     checkpoint = directory
     commands = []
     for split in ("test1", "test2", "test3"):
@@ -116,7 +115,7 @@ def eval_commands(row: TableRow, seed: int, args) -> list[list[str]]:
         if data is None or (row.method == "mil" and split != "test3"):
             continue  # MIL's inner loss needs a demo's actions: only test3's robot demos have them
         if out.is_file() and evaluated_checkpoint(out) == checkpoint.resolve():
-            continue  # an evaluation of another checkpoint (an earlier RUN/best) is done again
+            continue  # an evaluation of another checkpoint (e.g. RUN/best) is done again
         stride = ["--stride", str(TEST2_STRIDE)] if split == "test2" else []
         commands.append([sys.executable, "-m", "learned.cli.meta_eval", "--checkpoint", str(checkpoint),
                          "--data", str(data), "--json", str(out), *stride])

@@ -147,7 +147,7 @@ def peak_centroid_goal(cell_weights: torch.Tensor | np.ndarray, calibration: Cam
     """Our reading of the CL head, beside Eq. 11's (PEAK_HEAD): T at the centre of mass of the
     head's softmax `cell_weights` (M x M) around their peak (perception.grid.peak_centroid). A
     bin often spans two cells; the argmax then picks either, and its centre can lie more than
-    8 cm from the bin's (docs/learning_notes.md, session 9)."""
+    8 cm from the bin's."""
     weights = np.asarray(cell_weights)
     return cell_to_world(peak_centroid(weights), calibration, BIN_TOP_HEIGHT, weights.shape[-1])
 
