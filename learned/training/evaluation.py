@@ -53,6 +53,23 @@ def spread_pairs(pairs: list[tuple[int, int]], task_ids: np.ndarray, stride: int
     return chosen
 
 
+def swapped_pairs(pairs: list[tuple[int, int]], task_ids, seed: int = 0) -> list[tuple[int, int]]:
+    """The swapped-demo control: each pair's support demo replaced by the support demo of a pair
+    of another task (drawn uniformly, seeded), the query kept. A predictor that reads the demo
+    falls towards its demo-free floor; one that ignores it scores as before.
+    `task_ids[i]` is episode i's task."""
+    if len({int(task_ids[s]) for s, _ in pairs}) < 2:
+        raise ValueError("the swapped-demo control needs pairs of at least two tasks")
+    rng = np.random.default_rng(seed)
+    supports = np.array([s for s, _ in pairs])
+    support_tasks = np.array([int(task_ids[s]) for s in supports])
+    swapped = []
+    for support, query in pairs:
+        others = supports[support_tasks != int(task_ids[query])]
+        swapped.append((int(others[rng.integers(len(others))]), query))
+    return swapped
+
+
 @dataclasses.dataclass
 class PairResult:
     task_id: int
@@ -63,6 +80,7 @@ class PairResult:
     target_W: list[float]
     error_m: float
     success: bool
+    query_task_id: int = -1  # the support's task unless the demos are swapped
 
 
 def query_for_pair(support: dict, query: dict, domain: str) -> GoalQuery:
@@ -82,12 +100,17 @@ def query_for_pair(support: dict, query: dict, domain: str) -> GoalQuery:
 
 
 def evaluate_offline(predictor: GoalPredictor, dataset: DemoDataset, limit: int | None = None,
-                     domain: str | None = None) -> list[PairResult]:
+                     domain: str | None = None, swap_demos: bool = False, swap_seed: int = 0) -> list[PairResult]:
     """Every evaluation pair of the split; the support demo of the split's domain unless
-    `domain` names another the split stores (the train split has both)."""
+    `domain` names another the split stores (the train split has both). With `swap_demos`,
+    each query is shown another task's demo (`swapped_pairs`)."""
     domain = domain or SUPPORT_DOMAIN[dataset.attrs["split"]]
+    pairs = evaluation_pairs(dataset)[:limit]
+    if swap_demos:
+        task_ids = [int(dataset._file["episodes"][name].attrs["task_id"]) for name in dataset.episode_names]
+        pairs = swapped_pairs(pairs, task_ids, swap_seed)
     results = []
-    for support_index, query_index in evaluation_pairs(dataset)[:limit]:
+    for support_index, query_index in pairs:
         support, query = dataset.episode(support_index), dataset.episode(query_index)
         prediction = predictor.predict(query_for_pair(support, query, domain))
         predicted = np.asarray(prediction.position_W, dtype=float)
@@ -96,6 +119,7 @@ def evaluate_offline(predictor: GoalPredictor, dataset: DemoDataset, limit: int 
             PairResult(
                 support["task_id"], support["id"], query["id"], support["augmentation"],
                 predicted.tolist(), query["target_centre_W"].tolist(), error, error <= SUCCESS_RADIUS,
+                int(query["task_id"]),
             )
         )
     return results

@@ -1,0 +1,43 @@
+"""The swapped-demo control: each query shown another task's demo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from learned.data.dataset import open_dataset
+from learned.predictors.registry import make_goal_predictor
+from learned.training.evaluation import evaluate_offline, swapped_pairs
+
+
+def test_swapped_pairs_keep_the_query_and_take_another_tasks_demo():
+    pairs = [(0, 1), (2, 3), (4, 5), (6, 7)]
+    task_ids = [0, 0, 1, 1, 2, 2, 3, 3]
+    swapped = swapped_pairs(pairs, task_ids, seed=0)
+    assert [q for _, q in swapped] == [q for _, q in pairs]
+    assert all(task_ids[s] != task_ids[q] for s, q in swapped)
+    assert {s for s, _ in swapped} <= {s for s, _ in pairs}
+    assert swapped == swapped_pairs(pairs, task_ids, seed=0)
+    with pytest.raises(ValueError, match="two tasks"):
+        swapped_pairs([(0, 1)], task_ids)
+
+
+@pytest.fixture(scope="module")
+def two_task_split(tmp_path_factory):
+    from stack.cli.make_demos import main as make_demos
+
+    out = tmp_path_factory.mktemp("swap") / "test1.h5"
+    assert make_demos(["--split", "test1", "--tasks", "2", "--resolution", "32", "--out", str(out),
+                       "--workers", "1", "--chunk", "1"]) == 0
+    return out
+
+
+def test_demo_free_predictors_show_no_swap_gap(two_task_split):
+    with open_dataset(two_task_split) as dataset:
+        for name, options in (("oracle", {}), ("constant", {"position": (0.42, 0.0, 0.08)})):
+            own = evaluate_offline(make_goal_predictor(name, **options), dataset)
+            swapped = evaluate_offline(make_goal_predictor(name, **options), dataset, swap_demos=True)
+            assert [r.success for r in own] == [r.success for r in swapped]
+            assert all(r.task_id != r.query_task_id for r in swapped)
+            assert all(r.task_id == r.query_task_id for r in own)
+        assert all(r.success for r in evaluate_offline(make_goal_predictor("oracle"), dataset, swap_demos=True))
