@@ -1,11 +1,13 @@
 """`meta-eval`: a checkpoint's offline success on a split, or the paper's Tables I-III.
 
     meta-eval --checkpoint runs/pp/best --data test1.h5 --json out/eval.json
-    meta-eval --table runs/table128_final --markdown docs/results.md --png docs/tables.png
+    meta-eval --table results/tables_128px.jsonl --markdown docs/results.md --png docs/images/tables.png
+    meta-eval --table runs/table128_final --record results/tables_128px.jsonl
 
-A table gathers RUNS/<row>/seed<k>/eval_<split>.json (written by `python -m
-learned.training.table_runs`) as mean +/- std over the seeds found, one row per run label; the
-markdown is written between table markers in the file (the rest of it is kept).
+A table gathers run records, either from a runs directory (RUNS/<row>/seed<k>/eval_<split>.json,
+written by `table-runs`) or from a record file (JSON lines, one run a line), as mean +/- std over
+the seeds found, one row per run label; the Markdown is written between the table markers in
+the page (the rest of it is kept). `--record` writes a runs directory's records to a file.
 """
 
 from __future__ import annotations
@@ -17,32 +19,55 @@ from pathlib import Path
 
 from learned.data.dataset import DatasetError
 from learned.reporting.markdown import write_between_markers
-from learned.reporting.meta_tables import TABLE_BEGIN, TABLE_END, gather, plot_tables, table_markdown
+from learned.reporting.meta_tables import (TABLE_BEGIN, TABLE_END, load_records, plot_tables, rows_from_records,
+                                           table_markdown, write_records)
 from learned.training.checkpoint import CheckpointError
 from learned.training.runs import evaluate_checkpoint
 
+
+def _tables(args) -> int:
+    records = load_records(args.table)
+    if not records:
+        raise ValueError(f"no evaluated runs in {args.table} (expected RUNS/<row>/seed<k>/eval_<split>.json or JSON lines)")
+    if args.record is not None:
+        write_records(records, args.record)
+        print(f"wrote {len(records)} run records to {args.record}")
+        if args.markdown is None and args.png is None:
+            return 0
+    markdown = args.markdown or Path("out/tables.md")
+    png = args.png or Path("out/tables.png")
+    rows = rows_from_records(records)
+    command = f"meta-eval --table {args.table} --markdown {markdown} --png {png}"
+    write_between_markers(markdown, table_markdown(rows, args.table, command), TABLE_BEGIN, TABLE_END)
+    plot_tables(rows, png)
+    print(f"wrote the tables of {len(rows)} rows ({len(records)} runs) to {markdown} and {png}")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="meta-eval", description="Offline success of a checkpoint, or the tables.")
-    parser.add_argument("--checkpoint", type=Path)
-    parser.add_argument("--data", type=Path)
-    parser.add_argument("--json", type=Path)
-    parser.add_argument("--limit", type=int, help="score only the first N pairs")
-    parser.add_argument("--stride", type=int, default=1, help="score every k-th pair of each task, the start rotating over tasks (test2: every corruption kind, fewer copies)")
-    parser.add_argument("--domain", choices=("human", "robot"), help="support demos (default: the split's)")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--table", type=Path, metavar="RUNS", help="gather the runs under RUNS into Tables I-III")
-    parser.add_argument("--markdown", type=Path, default=Path("docs/results.md"))
-    parser.add_argument("--png", type=Path, default=Path("docs/tables.png"))
+    parser.add_argument("--checkpoint", type=Path, help="a run directory or RUN/best to score (default: none; with --data)")
+    parser.add_argument("--data", type=Path, help="the split to score, an HDF5 file of make-demos (default: none; with --checkpoint)")
+    parser.add_argument("--json", type=Path, help="also write the summary to this JSON file (default: print it only)")
+    parser.add_argument("--limit", type=int, help="score only the first N pairs (default: all)")
+    parser.add_argument("--stride", type=int, default=1, help="score every k-th pair of each task, the start rotating over tasks (test2: every corruption kind, fewer copies; default: %(default)s, every pair)")
+    parser.add_argument("--domain", choices=("human", "robot"), help="the demos the model adapts from (default: the split's own)")
+    parser.add_argument("--device", default="auto", help="torch device: auto (CUDA when present, else CPU), cpu or cuda (default: %(default)s)")
+    parser.add_argument("--table", type=Path, metavar="SOURCE",
+                        help="gather Tables I-III from SOURCE: a runs directory (RUNS/<row>/seed<k>/eval_<split>.json, "
+                             "written by table-runs) or a record file (results/*.jsonl)")
+    parser.add_argument("--markdown", type=Path, default=None,
+                        help="with --table: the page whose table markers receive the tables, the rest of it kept "
+                             "(default: out/tables.md, unless only --record is given)")
+    parser.add_argument("--png", type=Path, default=None,
+                        help="with --table: the tables' picture, with the floors and the paper's figures marked "
+                             "(default: out/tables.png, unless only --record is given)")
+    parser.add_argument("--record", type=Path, default=None,
+                        help="with --table: also write the run records to this JSON-lines file (one line per run)")
     args = parser.parse_args(argv)
     try:
         if args.table is not None:
-            rows = gather(args.table)
-            if not rows:
-                raise ValueError(f"no runs under {args.table} (expected RUNS/<row>/seed<k>/config.json)")
-            write_between_markers(args.markdown, table_markdown(rows, args.table), TABLE_BEGIN, TABLE_END)
-            plot_tables(rows, args.png)
-            print(f"wrote the tables of {len(rows)} rows to {args.markdown} and {args.png}")
-            return 0
+            return _tables(args)
         if args.checkpoint is None or args.data is None:
             raise ValueError("give --checkpoint and --data (or --table RUNS)")
         summary = evaluate_checkpoint(args.checkpoint, args.data, args.limit, args.domain, args.device, args.stride)

@@ -1,28 +1,53 @@
-"""The paper's Tables I-III from the table runs' evaluations: gathered per row, as Markdown and
-as a PNG."""
+"""The paper's Tables I-III: run records, gathered per row, written as Markdown and as a PNG.
+
+A run record is one JSON object per run (one row label and seed): the method, its model
+config, a summary of its training config, the seed, the step its weights are from, and its
+evaluations per split (`success` per head). `run_records` reads them from a runs directory
+(RUNS/<row>/seed<k>/{config.json,training_state.json,eval_<split>.json}, written by
+`table-runs`); `write_records` / `read_records` keep them as a JSON-lines file (one line per
+run), so the tables can be rebuilt without the runs.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import numpy as np
 
 from learned.methods.registry import method_entry
+from learned.reporting.table_references import FLOORS, PAPER, PAPER_SOURCE
 from learned.training.table_runs import TABLE_ROWS
 
 TABLE_BEGIN = "<!-- meta-eval --table: begin -->"
 TABLE_END = "<!-- meta-eval --table: end -->"
 TABLES = (("test1", "Table I: test1 (human demos)"), ("test2", "Table II: test2 (noisy human demos)"),
           ("test3", "Table III: test3 (robot demos)"))
+RECORD_VERSION = 1
+# The training config fields a record keeps (the rest: checkpoint cadence, the seed, which is
+# the record's own field).
+TRAIN_FIELDS = ("iterations", "batch", "outer_lr", "support_domain", "enhance_images", "validation_pairs", "inner")
+# tqdm's closing line of a training run, e.g. "1000/1000 [12:34<00:00, 1.3it/s]".
+_PROGRESS = re.compile(r"(\d+)/\1 \[(?:(\d+):)?(\d+):(\d+)<")
 
 
-def gather(runs: Path) -> dict[str, dict]:
-    """label -> {"method", "model", "train", "seeds", "splits": split -> head -> [rates], "read_at"} from
-    the runs' eval files. A run still training (no eval file yet) is left out, so "seeds" names
-    only the runs the cells count."""
-    rows: dict[str, dict] = {}
+def _training_seconds(log: Path) -> float | None:
+    """The training time a run's log gives (its progress bar's last elapsed time), if any."""
+    if not log.is_file():
+        return None
+    matches = _PROGRESS.findall(log.read_text(errors="replace"))
+    if not matches:
+        return None
+    _, hours, minutes, seconds = matches[-1]
+    return 3600 * int(hours or 0) + 60 * int(minutes) + int(seconds)
+
+
+def run_records(runs: Path) -> list[dict]:
+    """One record per run under `runs` that has at least one evaluation (a run still training
+    is left out, so a row's seeds are the runs its cells count)."""
+    records = []
     for config_path in sorted(runs.glob("*/seed*/config.json")):
         directory = config_path.parent
         evals = {split: directory / f"eval_{split}.json" for split, _ in TABLES}
@@ -30,17 +55,81 @@ def gather(runs: Path) -> dict[str, dict]:
         if not evals:
             continue
         config = json.loads(config_path.read_text())
-        row = rows.setdefault(directory.parent.name, {"method": config["method"], "model": config["model"],
-                                                      "train": config["train"], "seeds": [], "splits": {}, "read_at": set()})
-        row["seeds"].append(int(directory.name.removeprefix("seed")))
+        state_path = directory / "training_state.json"
+        step = json.loads(state_path.read_text()).get("step") if state_path.is_file() else None
+        evaluations = {}
         for split, path in evals.items():
             evaluation = json.loads(path.read_text())
-            # Until session 15 the tables read RUN/best; say which weights each row's cells read.
-            row["read_at"].add("RUN/best" if Path(evaluation["checkpoint"]).name == "best" else "final weights")
+            evaluations[split] = {key: evaluation.get(key) for key in ("checkpoint", "data", "domain", "pairs", "stride")}
+            evaluations[split]["success"] = evaluation["success"]
+        record = {"version": RECORD_VERSION, "label": directory.parent.name, "seed": int(directory.name.removeprefix("seed")),
+                  "method": config["method"], "model": config["model"], "heads": config.get("heads"),
+                  "train": {field: config["train"][field] for field in TRAIN_FIELDS if field in config["train"]},
+                  "data": config.get("data"), "val": config.get("val"), "step": step, "eval": evaluations}
+        seconds = _training_seconds(directory.parent / f"{directory.name}.log")
+        if seconds is not None:
+            record["training_seconds"] = seconds
+        records.append(record)
+    return _sorted(records)
+
+
+def _sorted(records: list[dict]) -> list[dict]:
+    """Records in the tables' row order (TABLE_ROWS, then other labels by name), then by seed."""
+    order = {row.label: index for index, row in enumerate(TABLE_ROWS)}
+    return sorted(records, key=lambda r: (order.get(r["label"], len(order)), r["label"], r["seed"]))
+
+
+def write_records(records: list[dict], path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(json.dumps(record) + "\n" for record in records))
+
+
+def read_records(path: Path) -> list[dict]:
+    records = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as error:
+            raise ValueError(f"{path}:{number}: not a JSON line ({error})") from None
+        missing = {"label", "seed", "method", "model", "train", "eval"} - set(record)
+        if missing:
+            raise ValueError(f"{path}:{number}: a run record without {sorted(missing)}")
+        records.append(record)
+    return _sorted(records)
+
+
+def load_records(source: Path) -> list[dict]:
+    """Records from a record file (.jsonl) or a runs directory."""
+    if source.is_dir():
+        return run_records(source)
+    if source.is_file():
+        return read_records(source)
+    raise ValueError(f"{source} is neither a runs directory nor a record file")
+
+
+def weights_read(evaluation: dict) -> str:
+    return "RUN/best" if Path(evaluation["checkpoint"] or "").name == "best" else "final weights"
+
+
+def rows_from_records(records: list[dict]) -> dict[str, dict]:
+    """label -> {"method", "model", "train", "seeds", "splits": split -> head -> [rates], "read_at"}."""
+    rows: dict[str, dict] = {}
+    for record in _sorted(records):
+        row = rows.setdefault(record["label"], {"method": record["method"], "model": record["model"], "train": record["train"],
+                                                "seeds": [], "splits": {}, "read_at": set()})
+        row["seeds"].append(record["seed"])
+        for split, evaluation in record["eval"].items():
+            row["read_at"].add(weights_read(evaluation))
             for head, rate in evaluation["success"].items():
                 row["splits"].setdefault(split, {}).setdefault(head, []).append(rate)
-    order = {row.label: index for index, row in enumerate(TABLE_ROWS)}
-    return dict(sorted(rows.items(), key=lambda item: (order.get(item[0], len(order)), item[0])))
+    return rows
+
+
+def gather(source: Path) -> dict[str, dict]:
+    """The table rows of a runs directory or a record file."""
+    return rows_from_records(load_records(source))
 
 
 def cell(rates: list[float] | None) -> str:
@@ -61,12 +150,15 @@ def row_options(row: dict) -> dict:
     return {field: row["model"][field] for field in sorted(shown) if field in row["model"] and row["model"][field] != default[field]}
 
 
-def table_markdown(rows: dict[str, dict], runs: Path) -> str:
-    lines = [TABLE_BEGIN, "", f"Generated by `meta-eval --table {runs}` from the runs of `python -m learned.training.table_runs`",
-             "(its command: docs/configs.md, section 1; each run's meta-train and meta-eval commands are in",
-             f"`{runs}/<row>/seed<k>.log`; seeds and config below). Success within 8 cm of the target bin centre, mean ± std over",
-             "the seeds that finished (population std, ddof 0); each head of a method is its own row. MIL has no test1/test2 entry:",
-             "its inner loss clones a demo's actions, which human videos do not have.", ""]
+def table_markdown(rows: dict[str, dict], source: Path, command: str | None = None) -> str:
+    """The tables' Markdown block (with its markers). `command` is the command line that
+    regenerates it, named in the block."""
+    command = command or f"meta-eval --table {source}"
+    lines = [TABLE_BEGIN, "", f"Generated by `{command}`, from the run records of `table-runs`",
+             "(one per run: its config, seed and evaluations; seeds and config below). Success within 8 cm of the",
+             "target bin centre, mean ± std over the seeds recorded (population std, ddof 0); each head of a method is",
+             "its own row. MIL has no test1/test2 entry: its inner loss clones a demo's actions, which human videos do",
+             "not have.", ""]
     for split, title in TABLES:
         lines += [f"### {title}", "", "| method | n | d | head | success |", "|---|---|---|---|---|"]
         for label, row in rows.items():
@@ -86,26 +178,53 @@ def table_markdown(rows: dict[str, dict], runs: Path) -> str:
     return "\n".join(lines)
 
 
+_FLOOR_STYLE = {"random bin": ("tab:gray", "--"), "constant": ("tab:orange", ":"), "hue-histogram": ("tab:green", "-.")}
+
+
 def plot_tables(rows: dict[str, dict], path: Path) -> None:
+    """One panel per split: a bar per (row, head) with the seeds' std, vertical lines at the
+    floors (learned.reporting.table_references.FLOORS, for the rows' input size) and a marker
+    at the paper's figure where the paper reports that row."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     labels = [(label, head) for label, row in rows.items() for head in sorted({h for s in row["splits"].values() for h in s})]
-    figure, axes = plt.subplots(1, 3, figsize=(15, 0.35 * len(labels) + 1.5), sharey=True)
+    resolutions = {row["model"].get("resolution") for row in rows.values()}
+    floors = FLOORS.get(resolutions.pop(), []) if len(resolutions) == 1 else []
+    figure, axes = plt.subplots(1, 3, figsize=(16, 0.35 * len(labels) + 2.6), sharey=True)
     positions = np.arange(len(labels))
+    handles: dict[str, object] = {}
     for axis, (split, title) in zip(axes, TABLES):
         means = [100 * np.mean(rows[label]["splits"].get(split, {}).get(head, [np.nan])) for label, head in labels]
         stds = [100 * np.std(rows[label]["splits"].get(split, {}).get(head, [np.nan])) for label, head in labels]
-        axis.barh(positions, means, xerr=stds, color="tab:blue", alpha=0.8)
+        handles["this project: mean ± std over seeds"] = axis.barh(positions, means, xerr=stds, color="tab:blue", alpha=0.8)
+        for floor in floors:
+            value = floor["values"].get(split)
+            if value is None:
+                continue
+            colour, style = _FLOOR_STYLE.get(floor["name"], ("black", "--"))
+            if isinstance(value, (tuple, list)):
+                handles[f"{floor['name']} (floor)"] = axis.axvspan(value[0], value[1], color=colour, alpha=0.3)
+                text, where = f"{value[0]}-{value[1]}", value[1]
+            else:
+                handles[f"{floor['name']} (floor)"] = axis.axvline(value, color=colour, linestyle=style, linewidth=1.5)
+                text, where = f"{value}", value
+            axis.annotate(text, (where, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
+                          textcoords="offset points", fontsize=7, color=colour, rotation=90, va="top")
+        paper = [(position, PAPER[key][split]) for position, key in enumerate(labels) if split in PAPER.get(key, {})]
+        if paper:
+            handles[PAPER_SOURCE] = axis.scatter([value for _, value in paper], [position for position, _ in paper],
+                                                 marker="D", color="tab:red", s=22, zorder=3)
         axis.set_title(title)
         axis.set_xlim(0, 100)
         axis.set_xlabel("success within 8 cm (%)")
         axis.grid(axis="x", alpha=0.3)
     axes[0].set_yticks(positions, [f"{label} ({head})" for label, head in labels])
     axes[0].invert_yaxis()
-    figure.tight_layout()
+    figure.legend(list(handles.values()), list(handles), loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    figure.tight_layout(rect=(0, 0.04, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=110)
     plt.close(figure)

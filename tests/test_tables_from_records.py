@@ -1,0 +1,56 @@
+"""Tables I-III rebuilt from the committed run records match docs/results.md, and the PNG is
+written."""
+
+import json
+from pathlib import Path
+
+from learned.cli.meta_eval import main as meta_eval
+from learned.reporting.meta_tables import TABLE_BEGIN, TABLE_END, read_records, run_records, write_records
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _block(text: str) -> list[str]:
+    block = text[text.index(TABLE_BEGIN):text.index(TABLE_END)]
+    return [line for line in block.splitlines() if line.startswith("| ")]
+
+
+def test_tables_regenerated_from_the_records_match_the_results_page(tmp_path):
+    page = tmp_path / "results.md"
+    page.write_text("# Results\n\nkept text\n")
+    png = tmp_path / "tables.png"
+    assert meta_eval(["--table", str(ROOT / "results/tables_128px.jsonl"), "--markdown", str(page), "--png", str(png)]) == 0
+    assert png.stat().st_size > 10_000
+    generated = page.read_text()
+    assert "kept text" in generated
+    committed = (ROOT / "docs/results.md").read_text()
+    for cell in ("| mlma-daml++ | 3 | 0.5 | C | 96.5 ± 0.3% (3 seeds) |",
+                 "| mlma-daml | 3 | 0.5 | F | 59.0 ± 3.0% (3 seeds) |",
+                 "| daml | - | - | F | 3.5 ± 0.3% (3 seeds) |"):
+        assert cell in generated and cell in committed
+    assert _block(generated) == _block(committed)
+
+
+def test_a_runs_directory_round_trips_through_a_record_file(tmp_path):
+    runs = tmp_path / "runs"
+    source = [json.loads(line) for line in (ROOT / "results/tables_128px.jsonl").read_text().splitlines()][:2]
+    for record in source:  # a runs directory as table-runs leaves it, from two records
+        directory = runs / record["label"] / f"seed{record['seed']}"
+        directory.mkdir(parents=True)
+        config = {"method": record["method"], "model": record["model"], "heads": record["heads"],
+                  "train": {**record["train"], "seed": record["seed"], "save_every": 100}, "data": record["data"], "val": record["val"]}
+        (directory / "config.json").write_text(json.dumps(config))
+        (directory / "training_state.json").write_text(json.dumps({"step": record["step"]}))
+        for split, evaluation in record["eval"].items():
+            (directory / f"eval_{split}.json").write_text(json.dumps({**evaluation, "split": split, "method": record["method"]}))
+    (runs / source[0]["label"] / f"seed{source[0]['seed']}.log").write_text("100%|####| 1000/1000 [12:34<00:00,  1.3it/s]\n")
+    records = run_records(runs)
+    assert records[0]["training_seconds"] == 754 and "training_seconds" not in records[1]
+    for record in records:
+        record.pop("training_seconds", None)
+        record.pop("version")
+    assert records == [{key: value for key, value in record.items() if key != "version"} for record in source]
+    assert meta_eval(["--table", str(runs), "--record", str(tmp_path / "x.jsonl")]) == 0
+    assert len(read_records(tmp_path / "x.jsonl")) == 2
+    write_records(read_records(tmp_path / "x.jsonl"), tmp_path / "y.jsonl")
+    assert (tmp_path / "y.jsonl").read_text() == (tmp_path / "x.jsonl").read_text()
