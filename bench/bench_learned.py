@@ -23,11 +23,10 @@ from json_report import emit
 
 from learned.predictors.interface import Demonstration, GoalQuery
 from learned.predictors.registry import make_goal_predictor
-from learned.training.maml import InnerLoopConfig
 from learned.methods.base import SupportLabels
 from learned.methods.registry import build_model, method_names
 from learned.data.task_data import MetaBatch
-from learned.training.train import meta_loss
+from learned.training.train import TrainConfig, meta_loss
 
 
 def random_batch(batch: int, resolution: int, generator: torch.Generator) -> MetaBatch:
@@ -45,8 +44,9 @@ def random_batch(batch: int, resolution: int, generator: torch.Generator) -> Met
 def training_throughput(method: str, resolution: int, batch: int, iterations: int) -> dict:
     torch.manual_seed(0)
     model = build_model(method, resolution=resolution)
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-    inner = InnerLoopConfig(step_size=10.0 if method.startswith("mlma") else 0.005)
+    train = TrainConfig.for_method(method)  # what meta-train trains the method with
+    optimizer = torch.optim.Adam(model.parameters(), lr=train.outer_lr)
+    inner = train.inner
     generator = torch.Generator().manual_seed(0)
     times = []
     for step in range(iterations + 1):

@@ -13,12 +13,25 @@ if typing.TYPE_CHECKING:
     from learned.methods.base import MetaModel
 
 
+# The inner loop's step size by method, the default of every config that trains or adapts one
+# (learned.training.train.TrainConfig.for_method). The MLMA methods adapt only their target
+# prototypes, whose inner gradient is divided by the size of AO_k: a step of 50 (not the
+# paper's 1e-4 over all weights) lets one step carry them most of the way to the demo's
+# descriptor (validation C 83% at 50 and 82% at 200 alike). The others adapt all policy
+# weights with MIL's step, 0.005.
+MLMA_INNER_STEP_SIZE = 50.0
+POLICY_INNER_STEP_SIZE = 0.005
+# What meta-train trains when no method is named, and what the package ships a checkpoint of.
+DEFAULT_METHOD = "mlma-daml++"
+
+
 @dataclasses.dataclass(frozen=True)
 class MethodSpec:
     module: str  # where the model and config classes live
     model: str
     config: str
     description: str
+    inner_step_size: float = POLICY_INNER_STEP_SIZE
 
 
 _DAML = "learned.methods.daml"
@@ -34,11 +47,11 @@ BUILTIN_METHODS: dict[str, MethodSpec] = {
     "daml-star": MethodSpec(_DAML, "Daml", "DamlConfig", "DAML with an 18-conv-layer ResNet trunk (the paper's ablation)"),
     "tar-mil": MethodSpec(_DAML, "TarMil", "DamlConfig", "TaR-MIL: DAML plus a supervised target-recognition module"),
     "mlma-daml": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig",
-                            "MLMA-DAML: n attention heads, weighted inner loss (Eq. 4-6), FCL head"),
+                            "MLMA-DAML: n attention heads, weighted inner loss (Eq. 4-6), FCL head", MLMA_INNER_STEP_SIZE),
     "mlma-daml-dagger": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig",
-                                   "MLMA-DAML with every head's kernel 3 (the paper's ablation)"),
-    "mlma-daml++": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig", "MLMA-DAML++: attention heads, FCL and CL heads (Eq. 4-11)"),
-    "mlma-daml++c": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig", "MLMA-DAML++ with the CL head only (the paper's ablation)"),
+                                   "MLMA-DAML with every head's kernel 3 (the paper's ablation)", MLMA_INNER_STEP_SIZE),
+    "mlma-daml++": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig", "MLMA-DAML++: attention heads, FCL and CL heads (Eq. 4-11)", MLMA_INNER_STEP_SIZE),
+    "mlma-daml++c": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig", "MLMA-DAML++ with the CL head only (the paper's ablation)", MLMA_INNER_STEP_SIZE),
     "tecnets": MethodSpec(_CONTEXT, "TecNets", "ContextConfig", "TecNets: task embedding of the demo + control net, hinge loss"),
     "contextual": MethodSpec(_CONTEXT, "Contextual", "ContextConfig",
                              "contextual: demo's last frame and change stacked with the query"),
@@ -59,6 +72,11 @@ def method_names() -> list[str]:
 
 def method_description(name: str) -> str:
     return _spec(name).description
+
+
+def inner_step_size(name: str) -> float:
+    """The method's default inner step size (MLMA_INNER_STEP_SIZE or POLICY_INNER_STEP_SIZE)."""
+    return _spec(name).inner_step_size
 
 
 def method_entry(name: str) -> RegisteredMethod:

@@ -18,7 +18,10 @@ CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 STATE_TENSORS_FILE = "training_state.safetensors"
 STATE_JSON_FILE = "training_state.json"
-FORMAT_VERSION = 1
+# config.json's format: 2 stores every field of the configs the code reads; 1 (earlier runs)
+# lacks some, which load with their defaults.
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 # The checkpoints shipped with the package (learned/checkpoints/<name>/).
 SHIPPED_CHECKPOINTS = Path(__file__).resolve().parents[1] / "checkpoints"
 
@@ -61,8 +64,9 @@ def load_config(directory: Path) -> dict:
         config = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise CheckpointError(f"{path}: corrupt JSON ({error})") from None
-    if config.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{path}: format_version {config.get('format_version')}, expected {FORMAT_VERSION}")
+    if config.get("format_version") not in READABLE_VERSIONS:
+        raise CheckpointError(f"{path}: format_version {config.get('format_version')}, expected one of "
+                              f"{', '.join(map(str, READABLE_VERSIONS))}")
     return config
 
 

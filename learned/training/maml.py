@@ -15,18 +15,26 @@ from collections.abc import Callable, Mapping
 import torch
 from torch.func import functional_call, grad
 
+from learned.config import option
+from learned.methods.registry import DEFAULT_METHOD, inner_step_size
+
 Params = dict[str, torch.Tensor]
 
 
 @dataclasses.dataclass
 class InnerLoopConfig:
-    steps: int = 1
-    step_size: float = 1e-4  # eta; the paper's default
-    first_order: bool = False
+    """The inner loop. The step size's default is the default method's; each method has its
+    own (learned.methods.registry.inner_step_size, which TrainConfig.for_method applies)."""
+
+    steps: int = option(1, "inner gradient steps per demonstration", flags=("--inner-steps",))
+    step_size: float = option(inner_step_size(DEFAULT_METHOD), "inner step size eta", flags=("--inner-lr",))
+    first_order: bool = option(False, "first-order MAML: the outer gradient treats the inner gradient as a constant",
+                               flags=("--first-order",))
     # Per-tensor clip of the inner gradient's values (MIL's real-placing code clips at 30).
-    grad_clip: float | None = 30.0
-    # Names of the parameters the inner loop adapts (all when None).
-    adapted: tuple[str, ...] | None = None
+    grad_clip: float | None = option(30.0, "per-tensor clip of the inner gradient's values (none: no clip)",
+                                     flags=("--inner-grad-clip",))
+    # Names of the parameters the inner loop adapts (all when None); the method sets them.
+    adapted: tuple[str, ...] | None = option(None, "parameters the inner loop adapts (null: all)", cli=False)
 
     def __post_init__(self):
         if self.steps < 0:

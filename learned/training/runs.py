@@ -14,7 +14,8 @@ import torch
 from learned.data.dataset import DatasetError
 from learned.data.task_data import TaskData, enhance_images, sample_meta_batch
 from learned.methods.base import MetaModel
-from learned.methods.registry import build_model, method_entry, method_names
+from learned.config import ConfigError, check_mapping, merged, option
+from learned.methods.registry import DEFAULT_METHOD, build_model, method_entry, method_names
 from learned.training.checkpoint import (
     CheckpointError,
     load_config,
@@ -23,13 +24,12 @@ from learned.training.checkpoint import (
     save_checkpoint,
 )
 from learned.training.evaluation import SUPPORT_DOMAIN, spread_pairs
-from learned.training.maml import InnerLoopConfig
 from learned.training.train import TrainConfig, evaluate_pairs, meta_loss, pick_device, selection_score
 
 
 def load_run(directory: Path) -> tuple[MetaModel, TrainConfig, dict]:
     """The untrained model a run describes (load_weights fills it), its training config and
-    the raw config.json."""
+    the raw config.json. Fields a config.json lacks take their defaults for its method."""
     directory = Path(directory)
     config = load_config(directory)
     method = config.get("method")
@@ -38,9 +38,7 @@ def load_run(directory: Path) -> tuple[MetaModel, TrainConfig, dict]:
     try:
         model_fields = {k: v for k, v in config["model"].items() if k != "method"}
         model = build_model(method, **model_fields)
-        train = dict(config["train"])
-        train["inner"] = InnerLoopConfig(**train["inner"])
-        train_config = TrainConfig(**train)
+        train_config = merged(TrainConfig.for_method(method), check_mapping(TrainConfig, config["train"], "train"))
     except (KeyError, TypeError, ValueError) as error:
         raise CheckpointError(f"{directory}: config.json does not describe a run ({error})") from None
     return model, train_config, config
@@ -73,13 +71,40 @@ def best_score(run_directory: Path) -> float:
 
 @dataclasses.dataclass
 class RunSpec:
-    """What a new run trains: the method's config fields, the training config and the data."""
+    """What a new run trains: the method, its config's fields, the training config and the
+    data. `meta-train --config FILE` reads one from YAML (spec_from_mapping), with the keys of
+    a run's config.json."""
 
-    method: str
-    model_fields: dict
-    train: TrainConfig
-    data: list[Path]
-    val: Path | None = None
+    method: str = option(DEFAULT_METHOD, "the method to train (meta-train --list-methods)")
+    model: dict = option(factory=dict, help="fields of the method's config (resolution and grid_size: the data's)",
+                         cli=False)
+    train: TrainConfig = option(factory=TrainConfig, help="the training config")
+    data: list[Path] = option(factory=list, help="train split file(s) of one resolution", cli=False)
+    val: Path | None = option(None, "a split to report validation success on", cli=False)
+    device: str = option("auto", "torch device: auto picks cuda when present, else cpu", cli=False)
+
+
+def spec_from_mappings(*mappings: dict, where: tuple[str, ...] = ()) -> RunSpec:
+    """A RunSpec from partial mappings of its fields (a YAML file's, then the command line's),
+    later ones overriding earlier ones, over the defaults of the method they name (its inner
+    step size and support domain). `where` names each mapping in errors."""
+    where = where or tuple(f"mapping {i}" for i in range(len(mappings)))
+    checked = [check_mapping(RunSpec, m, "") if m else {} for m in mappings]
+    method = next((m["method"] for m in reversed(checked) if "method" in m), DEFAULT_METHOD)
+    if method not in method_names():
+        raise ConfigError(f"method: unknown method '{method}' (known: {', '.join(method_names())})")
+    spec = RunSpec(method=method, train=TrainConfig.for_method(method))
+    config_type = method_entry(method).config_type
+    for mapping, source in zip(checked, where):
+        if "model" in mapping:
+            if "method" in mapping["model"]:
+                raise ConfigError(f"{source}: model.method: the method is set by 'method', not in 'model'")
+            try:
+                mapping = {**mapping, "model": check_mapping(config_type, mapping["model"], "model")}
+            except ConfigError as error:
+                raise ConfigError(f"{source}: {error}") from None
+        spec = merged(spec, mapping)
+    return spec
 
 
 def resume_spec(out: Path, iterations: int | None = None) -> RunSpec:
@@ -93,10 +118,12 @@ def resume_spec(out: Path, iterations: int | None = None) -> RunSpec:
                    _resolve(out, saved["val"]) if saved.get("val") else None)
 
 
-def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str = "auto", data: TaskData | None = None) -> None:
+def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None = None,
+              data: TaskData | None = None) -> None:
     """Meta-trains spec's method into `out`: checkpoints every `save_every` iterations (and
     RUN/best by validation success), TensorBoard curves in out/tensorboard, a progress bar.
-    With `resume`, continues exactly where the run in `out` stopped."""
+    With `resume`, continues exactly where the run in `out` stopped. `device` (default:
+    spec.device) is where it trains."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
@@ -105,10 +132,10 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str = "aut
         raise ValueError(f"{out} is not empty; use --resume or another --out")
     train_config = spec.train
     data = data or TaskData.load_all(spec.data)
-    device = pick_device(device)
+    device = pick_device(device or spec.device)
     torch.manual_seed(train_config.seed)
     rng = np.random.default_rng(train_config.seed)
-    model = build_model(spec.method, **spec.model_fields).to(device)
+    model = build_model(spec.method, **spec.model).to(device)
     model_config = model.config
     if data.resolution != model_config.resolution:
         raise ValueError(f"{spec.data[0]} is {data.resolution} px, the run expects {model_config.resolution}")

@@ -8,6 +8,8 @@ import dataclasses
 import numpy as np
 import torch
 
+from learned.config import option
+from learned.methods.registry import inner_step_size, method_entry
 from learned.training.evaluation import SUCCESS_RADIUS
 from learned.training.maml import InnerLoopConfig, adapt, call, module_params
 from learned.methods.base import MetaModel, SupportLabels, outer_loss
@@ -23,24 +25,35 @@ PEAK_HEAD = "C-peak"
 
 @dataclasses.dataclass
 class TrainConfig:
-    iterations: int = 2000
-    batch: int = 16
-    outer_lr: float = 1e-3
-    seed: int = 0
-    support_domain: str = "human"  # MIL trains on robot demos
-    enhance_images: bool = False  # the paper's training-time image enhancement (task_data)
-    enhance_fraction: float = 0.8  # of the support demos, when enhance_images
-    enhance_kinds: tuple[str, ...] = ENHANCEMENTS
-    save_every: int = 250
-    validation_pairs: int = 64
-    inner: InnerLoopConfig = dataclasses.field(
-        default_factory=lambda: InnerLoopConfig(steps=1, step_size=1.0, grad_clip=30.0)
-    )
+    """How a method is meta-trained. The inner step size and the support domain depend on the
+    method: `TrainConfig.for_method(method)` gives its defaults, `TrainConfig()` the default
+    method's (learned.methods.registry.DEFAULT_METHOD)."""
+
+    iterations: int = option(2000, "outer iterations; with --resume, extends the run to this many")
+    batch: int = option(16, "tasks per meta-batch")
+    outer_lr: float = option(1e-3, "Adam's step size", flags=("--lr",))
+    seed: int = option(0, "seed of the model's initialisation and the batches")
+    support_domain: str = option("human", "the demos adapted to: human, or robot (MIL, whose inner loss clones "
+                                 "their actions); set by the method", cli=False)
+    enhance_images: bool = option(False, "the paper's image enhancement on support demos: noise or an RGB "
+                                  "transformation at Test Set 2's levels")
+    enhance_fraction: float = option(0.8, "the fraction of support demos enhanced, with --enhance-images")
+    enhance_kinds: tuple[str, ...] = option(ENHANCEMENTS, "comma-separated enhancements to draw from")
+    save_every: int = option(250, "checkpoint and validate every N iterations")
+    validation_pairs: int = option(64, "pairs of --val scored at each validation")
+    inner: InnerLoopConfig = option(factory=InnerLoopConfig, help="the inner loop")
 
     def __post_init__(self):
         # config.json stores the kinds as a list; one check serves the CLI and a loaded run.
         self.enhance_kinds = tuple(self.enhance_kinds)
         check_enhancements(self.enhance_fraction, self.enhance_kinds)
+
+    @classmethod
+    def for_method(cls, method: str, **fields) -> TrainConfig:
+        """The defaults for `method` (its inner step size and support domain), then `fields`."""
+        defaults = cls(support_domain=method_entry(method).model_type.training_domain,
+                       inner=InnerLoopConfig(step_size=inner_step_size(method)))
+        return dataclasses.replace(defaults, **fields)
 
 
 def pick_device(name: str) -> torch.device:
