@@ -106,6 +106,11 @@ def convert(kind, value, where: str):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
         return value
     if inner is float:
+        if isinstance(value, str):  # YAML 1.1 reads 1e-3 (no dot) as a string
+            try:
+                return float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         return float(value)

@@ -73,7 +73,7 @@ def test_channel_quantiles_match_torch_quantile_on_8_bit_images():
 
 
 def test_an_interrupted_corrector_run_resumes_exactly(train_file, tmp_path, monkeypatch):
-    import learned.cli.train_colour_corrector as cli
+    import learned.training.colour_corrector as cli
     from safetensors.torch import load_file
 
     argv = ["--data", str(train_file), "--iterations", "4", "--batch", "2", "--save-every", "2", "--device", "cpu"]

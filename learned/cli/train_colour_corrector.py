@@ -1,9 +1,11 @@
-"""`train-colour-corrector`: trains the demo colour corrector (learned.methods.colour_constancy) on every
-demo of a training split (human and robot, and each mirrored). Each step corrupts a batch of
-clean demos as the paper's enhancement does (Sec. IV-A, Test Set 2's levels): a random RGB
-cast, or a corruption that is no cast (pixel noise, test2's new table colour) or nothing. The
-loss is the corrected demo's squared error against the clean demo for a cast, and against the
-demo itself otherwise: what is no cast must be left as it is."""
+"""`train-colour-corrector`: trains the demo colour corrector on every demo of a training split
+(learned.training.colour_corrector), checkpointing as it goes; `--resume` continues a run exactly.
+
+    train-colour-corrector --data data64/train.h5 --validation data64/val.h5 \
+        --out out/colour_corrector --iterations 6000 --batch 32 --seed 0
+    train-colour-corrector --config FILE.yaml --out out/colour_corrector   # the fields of CorrectorTrainConfig
+
+Precedence: the defaults, then --config FILE, then the options given here."""
 
 from __future__ import annotations
 
@@ -12,170 +14,53 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-import torch
-from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
-
-from learned.training.checkpoint import CheckpointError, load_config, load_training_state, load_weights
-from learned.methods.colour_constancy import ColourCorrectorConfig, DemoColourCorrector, correct_demo, save_corrector, uncast
+from learned.config import ConfigError, HelpFormatter, add_options, check_mapping, given_options, load_yaml, merged
 from learned.data.dataset import DatasetError
-from learned.methods.layers import hue_saturation_value
-from learned.data.task_data import TaskData, enhance_demo, to_images
-from learned.training.train import pick_device
-from perception.background_repaint import background_colour
+from learned.training.checkpoint import CheckpointError
+from learned.training.colour_corrector import CorrectorTrainConfig, resumed_config, train_corrector
 
-# What a training demo goes through: a cast, or what is no cast (nothing, pixel noise, a
-# table repainted in any colour: a saturated table alone must not pass for a cast).
-CORRUPTIONS = {"rgb_transform": 0.4, "none": 0.2, "background_colour": 0.16, "gaussian_noise": 0.08,
-               "uniform_noise": 0.08, "salt_and_pepper": 0.08}
-
-
-def corrupt(clean: torch.Tensor, kind: str, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """A clean demo (T x 3 x R x R) -> (the demo corrupted by `kind`, what correcting it should
-    give): the clean demo for a cast, the corrupted demo itself for every other kind, which a
-    colour correction must leave alone (a repainted table is the scene's, not the camera's)."""
-    if kind == "none":
-        return clean, clean
-    observed = repainted(clean, rng) if kind == "background_colour" else enhance_demo(clean, kind, rng)
-    return observed, clean if kind == "rgb_transform" else observed
-
-
-def corrupted_batch(clean: torch.Tensor, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """corrupt() on each of a batch of clean demos (B x T x 3 x R x R), kinds drawn from CORRUPTIONS."""
-    kinds, weights = zip(*CORRUPTIONS.items())
-    pairs = [corrupt(demo, kind, rng) for demo, kind in zip(clean, rng.choice(kinds, size=len(clean), p=weights))]
-    return torch.stack([o for o, _ in pairs]), torch.stack([t for _, t in pairs])
-
-
-def repainted(frames: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
-    """Test Set 2's new table colour on a demo (T x 3 x R x R in [0, 1])."""
-    pixels = (frames.movedim(-3, -1) * 255).round().to(torch.uint8).cpu().numpy()
-    return to_images(background_colour(pixels, rng), frames.device)
-
-
-def corrector_loss(corrector: DemoColourCorrector, observed, target) -> torch.Tensor:
-    """The corrected demo's squared error, each pixel weighted by 1 + 4 x its target saturation:
-    the bins' colours are what the demo is read for, and they are a small part of it."""
-    gain, offset = corrector(observed)
-    corrected = torch.stack([uncast(o, g, b) for o, g, b in zip(observed, gain, offset)])
-    _, saturation, _ = hue_saturation_value(target)
-    return ((corrected - target).pow(2).sum(-3) * (1 + 4 * saturation)).mean() / 3
+# What --resume takes from the command line; the rest is the run's own.
+RESUMABLE_OPTIONS = ("save_every", "validation")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="train-colour-corrector", description=__doc__)
-    parser.add_argument("--data", type=Path, help="a training split from make-demos (all its demos)")
-    parser.add_argument("--validation", type=Path, help="a split whose human demos measure the corrector (default: none)")
-    parser.add_argument("--out", type=Path, required=True, help="checkpoint directory")
-    parser.add_argument("--iterations", type=int, default=3000)
-    parser.add_argument("--batch", type=int, default=32)
-    parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--save-every", type=int, default=500, help="checkpoint (weights and training state) this often")
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
-    parser.add_argument("--device", default="auto")
-    parser.add_argument("--json", type=Path, help="write the validation report here too")
+    parser = argparse.ArgumentParser(prog="train-colour-corrector", description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--config", type=Path, metavar="FILE.yaml",
+                        help="a training config (the fields of CorrectorTrainConfig); the options given here override it")
+    parser.add_argument("--out", type=Path, required=True, help="checkpoint directory (required)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out exactly where it stopped (only --save-every and --validation apply)")
+    parser.add_argument("--device", default="auto", help="torch device; auto picks cuda when present")
+    parser.add_argument("--json", type=Path, help="write the validation report here too (default: none)")
+    add_options(parser.add_argument_group("training"), CorrectorTrainConfig)
     return parser
 
 
-def human_demos(path: Path) -> np.ndarray:
-    data = TaskData.load(path)
-    if "human" not in data.demos:
-        raise ValueError(f"{path} holds no human demos")
-    return data.demos["human"][data.has_demo["human"]]
-
-
-def training_demos(path: Path) -> np.ndarray:
-    """Every demo of the split, human and robot, and each mirrored left to right: more scenes
-    to learn the cast from than the human demos alone (the corrector overfits those)."""
-    data = TaskData.load(path)
-    demos = np.concatenate([data.demos[d][data.has_demo[d]] for d in data.demos])
-    return np.concatenate([demos, demos[:, :, :, ::-1]])
-
-
-def validate(corrector: DemoColourCorrector, demos: np.ndarray, seed: int, device) -> dict:
-    """Per corruption: the mean absolute colour error (0-255) of the demo against what
-    correcting it should give, before and after correction, and how often the corrector
-    changed the demo at all."""
-    rng = np.random.default_rng(seed)
-    report = {}
-    corrector.eval()
-    for kind in CORRUPTIONS:
-        before, after, changed = [], [], []
-        for frames in demos:
-            observed, target = corrupt(to_images(frames, device), kind, rng)
-            corrected = correct_demo(corrector, observed)
-            before.append(float((observed - target).abs().mean()) * 255)
-            after.append(float((corrected - target).abs().mean()) * 255)
-            changed.append(corrected is not observed)
-        report[kind] = {"error_before": round(float(np.mean(before)), 2), "error_after": round(float(np.mean(after)), 2),
-                        "corrected_fraction": round(float(np.mean(changed)), 3)}
-    corrector.train()
-    return report
+def config_from_args(args) -> CorrectorTrainConfig:
+    given = given_options(args, CorrectorTrainConfig)
+    if args.resume:
+        if args.config:
+            raise ValueError("--resume continues the run's own config; --config does not apply")
+        return merged(resumed_config(args.out), {k: v for k, v in given.items() if k in RESUMABLE_OPTIONS})
+    config = CorrectorTrainConfig()
+    if args.config:
+        try:
+            config = merged(config, check_mapping(CorrectorTrainConfig, load_yaml(args.config)))
+        except ConfigError as error:
+            raise ConfigError(f"{args.config}: {error}" if str(args.config) not in str(error) else str(error)) from None
+    return merged(config, given)
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return _train(args)
+        report = train_corrector(config_from_args(args), args.out, resume=args.resume, device=args.device)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(report, indent=2))
     except (DatasetError, CheckpointError, ValueError, OSError) as error:
-        print(f"train-colour-corrector: error: {error}", file=sys.stderr)
+        print(f"train-colour-corrector: error: {' '.join(str(error).split())}", file=sys.stderr)
         return 2
-
-
-def _settings(args) -> dict:
-    """What the run trains on and how: from the command line, or on --resume from the run."""
-    if args.resume:
-        config = load_config(args.out)
-        if config.get("kind") != "colour-corrector" or "training" not in config:
-            raise CheckpointError(f"{args.out}: not a colour corrector run to resume")
-        return config["training"]
-    if args.data is None:
-        raise ValueError("--data is needed (or --resume)")
-    if (args.out / "config.json").exists():
-        raise ValueError(f"{args.out} holds a corrector already; use --resume or another --out")
-    return {"data": str(args.data), "iterations": args.iterations, "batch": args.batch, "lr": args.lr, "seed": args.seed}
-
-
-def _train(args) -> int:
-    settings = _settings(args)
-    torch.manual_seed(settings["seed"])
-    rng = np.random.default_rng(settings["seed"])
-    device = pick_device(args.device)
-    demos = training_demos(Path(settings["data"]))
-    corrector = DemoColourCorrector(ColourCorrectorConfig()).to(device)
-    optimizer = torch.optim.Adam(corrector.parameters(), lr=settings["lr"])
-    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, settings["iterations"])
-    start = 0
-    if args.resume:
-        load_weights(args.out, corrector)
-        start = load_training_state(args.out, optimizer, rng)
-        # The optimizer's restored rate is the schedule's at `start`; the cosine goes on from there.
-        schedule.last_epoch = start
-    writer = SummaryWriter(str(args.out / "tensorboard"))
-    progress = tqdm(range(start, settings["iterations"]), desc="colour corrector", mininterval=5,
-                    initial=start, total=settings["iterations"])
-    for step in progress:
-        clean = to_images(demos[rng.choice(len(demos), settings["batch"])], device)
-        observed, target = corrupted_batch(clean, rng)
-        loss = corrector_loss(corrector, observed, target)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        schedule.step()
-        progress.set_postfix(loss=f"{loss.item() * 255 ** 2:.1f}")
-        writer.add_scalar("loss", loss.item(), step + 1)
-        if (step + 1) % args.save_every == 0 and step + 1 < settings["iterations"]:
-            save_corrector(args.out, corrector, {"training": settings}, optimizer, step + 1, rng)
-    writer.close()
-    report = {"training": settings}
-    if args.validation:
-        report["validation"] = {"data": str(args.validation), **validate(corrector, human_demos(args.validation), settings["seed"], device)}
-        print(json.dumps(report["validation"], indent=1))
-    save_corrector(args.out, corrector, report, optimizer, settings["iterations"], rng)
-    if args.json:
-        args.json.write_text(json.dumps(report, indent=2))
     return 0
 
 

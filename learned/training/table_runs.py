@@ -4,7 +4,7 @@
         --val data128/val.h5 --val-robot data128/val3.h5 \
         --test1 data128/test1.h5 --test2 data128/test2.h5 --test3 data128/test3.h5 --jobs 2
 
-Each row of TABLE_ROWS is trained for seeds 0, 1, 2 with the CPU table config (below) into
+Each row of TABLE_ROWS is trained for seeds 0, 1, 2 with the CPU table config (configs/table.yaml) into
 RUNS/<row>/seed<k>; a finished run is skipped, an interrupted one resumed; then each run's
 final weights are scored on every test split into RUNS/<row>/seed<k>/eval_<split>.json.
 `meta-eval --table RUNS` turns those into the tables.
@@ -21,6 +21,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from learned.reporting.results import checkpoint_evaluation
 from learned.training.checkpoint import WEIGHTS_FILE
 
 SEEDS = (0, 1, 2)
@@ -61,10 +62,11 @@ ABLATION_ROWS = (
 )
 TABLE_ROWS = MAIN_ROWS + ABLATION_ROWS
 
-# The CPU table config, on 128 px data: 32 channels, batch 8, 9.5-20 minutes a run on one core
-# for most rows (the n = 7 rows take 54-63), so that two runs share the 2 cores. 1000 iterations:
-# MLMA-DAML++'s validation levels there (docs/configs.md).
-CPU_TABLE_CONFIG = ("--iterations", "1000", "--batch", "8", "--save-every", "100", "--channels", "32")
+# The CPU table config, a meta-train --config file, on 128 px data: 32 channels, batch 8, 1000
+# iterations, 9.5-20 minutes a run on one core for most rows (the n = 7 rows take 54-63), so that
+# two runs share the 2 cores. 1000 iterations: MLMA-DAML++'s validation levels there
+# (docs/configs.md).
+CPU_TABLE_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "table.yaml"
 
 
 # test2 holds 20 corrupted copies of each of test1's 160 demos; every 4th copy of each task,
@@ -90,14 +92,14 @@ def train_command(row: TableRow, seed: int, args) -> list[str]:
     if (directory / "config.json").is_file():
         return [sys.executable, "-m", "learned.cli.meta_train", "--out", str(directory), "--resume"]
     val = args.val_robot if row.method == "mil" else args.val
-    command = [sys.executable, "-m", "learned.cli.meta_train", "--method", row.method, "--data", *map(str, args.train),
-               "--out", str(directory), "--seed", str(seed), *CPU_TABLE_CONFIG, *args.config, *row.options]
+    command = [sys.executable, "-m", "learned.cli.meta_train", "--config", str(args.config_file), "--method", row.method,
+               "--data", *map(str, args.train), "--out", str(directory), "--seed", str(seed), *args.config, *row.options]
     return command + (["--val", str(val)] if val else [])
 
 
 def evaluated_checkpoint(eval_json: Path) -> Path | None:
     try:
-        return Path(json.loads(eval_json.read_text())["checkpoint"]).resolve()
+        return Path(checkpoint_evaluation(json.loads(eval_json.read_text()))["checkpoint"]).resolve()
     except (OSError, ValueError, KeyError, TypeError):
         return None  # unreadable: evaluate again
 
@@ -148,7 +150,8 @@ class TablePlan:
     test1: Path | None = None
     test2: Path | None = None
     test3: Path | None = None
-    config: list[str] = dataclasses.field(default_factory=list)  # meta-train options over CPU_TABLE_CONFIG
+    config: list[str] = dataclasses.field(default_factory=list)  # meta-train options over config_file's
+    config_file: Path = CPU_TABLE_CONFIG  # the meta-train --config of every run
 
 
 def rows_named(labels: list[str] | None) -> list[TableRow]:
