@@ -9,20 +9,26 @@ import json
 import sys
 from pathlib import Path
 
+from learned.config import HelpFormatter
 from learned.data.dataset import DatasetError, open_dataset
 from learned.training.evaluation import evaluate_offline
 from learned.reporting.intervals import wilson_interval
 from stack.cli.common import add_predictor_options, predictor_from_args
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="eval-offline", description=__doc__.splitlines()[0])
-    parser.add_argument("--predictor", required=True)
-    parser.add_argument("--data", type=Path, required=True)
-    parser.add_argument("--limit", type=int, help="evaluate only the first N pairs")
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="eval-offline", description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--predictor", required=True,
+                        help="registry name (pick-to-bin --list-predictors) or module:Class (required)")
+    parser.add_argument("--data", type=Path, required=True, help="a split from make-demos (required)")
+    parser.add_argument("--limit", type=int, help="evaluate only the first N pairs (default: all)")
     add_predictor_options(parser)
-    parser.add_argument("--json", type=Path, help="write the summary and every pair here")
-    args = parser.parse_args(argv)
+    parser.add_argument("--json", type=Path, help="write the summary and every pair here (default: none)")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         predictor = predictor_from_args(args)
         with open_dataset(args.data) as dataset:

@@ -9,24 +9,31 @@ import os
 import sys
 from pathlib import Path
 
+from learned.config import HelpFormatter
 from learned.data.dataset import DatasetError, open_dataset
 
 
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="make-demos", description=__doc__, formatter_class=HelpFormatter)
+    split = parser.add_argument_group("generate a split", "with --split and --out; rerun the same command to resume")
+    split.add_argument("--split", choices=("train", "test1", "test2", "test3"), help="which split of the benchmark")
+    split.add_argument("--out", type=Path, help="the split's HDF5 file (its parts are kept beside it until done)")
+    split.add_argument("--tasks", type=int, help="number of tasks (default: the paper's size of the split)")
+    split.add_argument("--scenes-per-task", type=int, help="scenes of each task (default: 5 for train, 2 for tests)")
+    split.add_argument("--resolution", type=int, default=128, help="square image side, pixels")
+    split.add_argument("--seed", type=int, default=0, help="seed of the tasks and scenes (1: the validation splits)")
+    split.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="rendering processes")
+    split.add_argument("--chunk", type=int, default=8, help="scenes per part file")
+    inspect_group = parser.add_argument_group("inspect a split")
+    inspect_group.add_argument("--inspect", type=Path, metavar="FILE.h5", help="summarise a split and draw a contact sheet")
+    inspect_group.add_argument("--sheet", type=Path, help="contact sheet path (default: FILE_sheet.png beside FILE.h5)")
+    inspect_group.add_argument("--rows", type=int, default=6, help="episodes on the contact sheet")
+    inspect_group.add_argument("--json", action="store_true", help="print the summary as JSON")
+    return parser
+
+
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="make-demos", description=__doc__.splitlines()[0])
-    parser.add_argument("--split", choices=("train", "test1", "test2", "test3"))
-    parser.add_argument("--tasks", type=int, help="number of tasks (default: the paper's size)")
-    parser.add_argument("--scenes-per-task", type=int, help="default: 5 for train, 2 for tests")
-    parser.add_argument("--resolution", type=int, default=128, help="square image side, pixels")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path)
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--chunk", type=int, default=8, help="scenes per part file")
-    parser.add_argument("--inspect", type=Path, metavar="FILE.h5", help="summarise a split and draw a contact sheet")
-    parser.add_argument("--sheet", type=Path, help="contact sheet path (default: FILE_sheet.png)")
-    parser.add_argument("--rows", type=int, default=6, help="episodes on the contact sheet")
-    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-    return parser.parse_args(argv)
+    return build_parser().parse_args(argv)
 
 
 def main(argv=None) -> int:

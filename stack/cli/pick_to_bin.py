@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+from learned.config import HelpFormatter
 from learned.predictors.interface import GoalPredictor
 from learned.predictors.registry import builtin_goal_predictors
 from stack.cli.common import add_predictor_options, predictor_from_args
@@ -21,31 +22,49 @@ from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
 from stack.sim.station import DEFAULT_TIME_STEP
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pick-to-bin",
         description="A UR5 picks an object and puts it in the bin a goal predictor chooses.",
+        formatter_class=HelpFormatter,
     )
-    parser.add_argument("--predictor", default="mlma-daml++",
-                        help="registry name or module:Class (default: MLMA-DAML++ from the shipped checkpoint)")
-    parser.add_argument("--episodes", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0, help="scene seed of the first episode")
-    parser.add_argument("--scenario", type=Path, help="a scenario YAML instead of sampled scenes")
-    parser.add_argument("--appearances", choices=("held-out", "training"), default="held-out",
-                        help="target bins of sampled scenes: the test splits' held-out hues (default) or training ones")
-    parser.add_argument("--json", type=Path, help="write per-episode results and a summary here")
-    parser.add_argument("--html", type=Path, help="save Meshcat's recording as one HTML file")
-    parser.add_argument("--no-meshcat", action="store_true", help="no live Meshcat (batch runs)")
-    parser.add_argument("--plot", type=Path, help="PNG of joint positions and velocities with their limits")
-    parser.add_argument("--time-step", type=float, default=DEFAULT_TIME_STEP)
-    parser.add_argument("--demo-domain", choices=("human", "robot"),
-                        help="domain of the demo for predictors that need one (default: human)")
-    parser.add_argument("--noise", choices=AUGMENTATIONS, help="corrupt the demo as test2 does")
-    parser.add_argument("--demo", metavar="FILE.h5:INDEX",
-                        help="use this stored demo (its task sets the target bin of every sampled scene)")
-    add_predictor_options(parser)
-    parser.add_argument("--list-predictors", action="store_true")
-    return parser.parse_args(argv)
+    predictor = parser.add_argument_group("predictor")
+    predictor.add_argument("--predictor", default="mlma-daml++",
+                           help="registry name (--list-predictors) or module:Class; mlma-daml++ reads the shipped "
+                                "checkpoint unless --checkpoint is given")
+    add_predictor_options(predictor)
+    predictor.add_argument("--list-predictors", action="store_true", help="print the registered predictors and exit")
+    scene = parser.add_argument_group("scene")
+    scene.add_argument("--episodes", type=int, default=1, help="episodes to run, seeds --seed, --seed + 1, ...")
+    scene.add_argument("--seed", type=int, default=0, help="scene seed of the first episode")
+    scene.add_argument("--scenario", type=Path, help="a scenario YAML instead of sampled scenes (default: sampled)")
+    scene.add_argument("--appearances", choices=("held-out", "training"), default="held-out",
+                       help="target bins of sampled scenes: the test splits' held-out hues or training ones")
+    demo = parser.add_argument_group("demonstration", "for predictors that need one")
+    demo.add_argument("--demo-domain", choices=("human", "robot"),
+                      help="domain of the demo (default: human; with --demo, the episode's human demo where it "
+                           "holds one, else its robot demo)")
+    demo.add_argument("--noise", choices=AUGMENTATIONS, help="corrupt the demo as test2 does (default: none)")
+    demo.add_argument("--demo", metavar="FILE.h5:INDEX",
+                      help="use this stored demo; its task sets the target bin of every sampled scene (default: "
+                           "a demo rendered for each scene)")
+    output = parser.add_argument_group("output", "nothing is written unless asked for")
+    output.add_argument("--json", type=Path, help="write per-episode results and a summary here (default: none)")
+    output.add_argument("--html", type=Path,
+                        help="save Meshcat's recording as one HTML file, PATH_seed<k>.html for several episodes "
+                             "(default: none)")
+    output.add_argument("--plot", type=Path,
+                        help="PNG of joint positions and velocities with their limits, per episode as --html "
+                             "(default: none)")
+    output.add_argument("--no-meshcat", action="store_true", help="no live Meshcat (batch runs)")
+    simulation = parser.add_argument_group("simulation")
+    simulation.add_argument("--time-step", type=float, default=DEFAULT_TIME_STEP,
+                            help="the plant's discrete time step in seconds, in [0.0005, 0.01]")
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
 
 
 def camera_for(predictor: GoalPredictor, camera: CameraSpec) -> CameraSpec:
