@@ -1,9 +1,7 @@
-import sys
-from pathlib import Path
+"""Shared fixtures. The tests import the installed package (`make install`), never the checkout
+through sys.path; tests/test_installed_package.py checks it."""
 
 import pytest
-
-
 
 
 @pytest.fixture(scope="session")
