@@ -1,6 +1,7 @@
 """Throughput of demonstration generation: demos per second for each domain (one process),
 and scenes per second of a `make-demos` train run with worker processes, projected to the
-full train split (1920 tasks x 5 scenes, a human and a robot demo each). Prints JSON.
+full train split (1920 tasks x 5 scenes, a human and a robot demo each). Prints a results
+document (docs/results_schema.md).
 
     .venv/bin/python bench/bench_demos.py --scenes 12 --resolution 128
 """
@@ -9,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import sys
 import tempfile
@@ -18,6 +18,7 @@ from pathlib import Path
 
 
 import numpy as np
+from json_report import bench_document, emit
 
 from stack.benchmark.generate import generate_split
 from stack.benchmark.demo_dataset import DEFAULT_SPLITS, cameras, task_appearance
@@ -30,6 +31,7 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=12)
     parser.add_argument("--resolution", type=int, default=128)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     robot_camera, human_camera = cameras(args.resolution)
     scenarios = [
@@ -58,19 +60,17 @@ def main() -> None:
     scenes = tasks * 2
     full = DEFAULT_SPLITS["train"]
     full_scenes = full.num_tasks * full.scenes_per_task
-    report = {
-        "benchmark": "make_demos",
-        "resolution": args.resolution,
-        "cpus": os.cpu_count(),
+    settings = {"scenes": args.scenes, "resolution": args.resolution, "workers": args.workers,
+                "machine": {"cpus": os.cpu_count()}}
+    metrics = {
         "human_demos_per_s_one_process": human_rate,
         "robot_demos_per_s_one_process": robot_rate,
         "train_scenes_per_s_with_workers": scenes / elapsed,
-        "workers": args.workers,
         "bytes_per_train_scene": size / scenes,
         "projected_full_train_split_hours": full_scenes / (scenes / elapsed) / 3600,
         "projected_full_train_split_gib": full_scenes * size / scenes / 2**30,
     }
-    print(json.dumps(report, indent=2))
+    emit(bench_document("demos", settings, metrics=metrics), args.out)
 
 
 if __name__ == "__main__":

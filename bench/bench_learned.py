@@ -1,6 +1,7 @@
 """Benchmark of the learned methods: meta-training throughput (tasks per second, second-order
 MAML, batch of tasks) and adapt + predict latency for one demonstration and one query, the
-goal system's per-episode cost. Prints JSON.
+goal system's per-episode cost. Prints a results document
+(docs/results_schema.md).
 
     .venv/bin/python bench/bench_learned.py --resolution 64 --batch 8 --threads 2
     .venv/bin/python bench/bench_learned.py --checkpoint learned/checkpoints/mlma_daml_pp
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from json_report import emit
+from json_report import bench_document, emit
 
 from learned.predictors.interface import Demonstration, GoalQuery
 from learned.predictors.registry import make_goal_predictor
@@ -93,24 +94,27 @@ def main() -> None:
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    report = {
-        "benchmark": "learned",
+    settings = {
         "resolution": args.resolution,
         "batch": args.batch,
+        "iterations": args.iterations,
         "threads": args.threads,
         "device": "cpu",
+        "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+        "repeats": args.repeats,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__},
-        "training": {},
     }
+    records = []  # one per method: meta-training throughput
     for method in args.methods or method_names():
-        report["training"][method] = training_throughput(method, args.resolution, args.batch, args.iterations)
-        print(method, report["training"][method], file=sys.stderr)
+        records.append({"method": method, **training_throughput(method, args.resolution, args.batch, args.iterations)})
+        print(records[-1], file=sys.stderr)
+    metrics = {}
     if args.checkpoint:
         predictor = make_goal_predictor("mlma-daml++", checkpoint=args.checkpoint)
         resolution = predictor.model.config.resolution
-        report["adapt_and_predict"] = {"checkpoint": str(args.checkpoint), "resolution": resolution,
-                                       **adapt_predict_latency(predictor, resolution, args.repeats)}
-    emit(report, args.out)
+        metrics["adapt_and_predict"] = {"resolution": resolution,
+                                        **adapt_predict_latency(predictor, resolution, args.repeats)}
+    emit(bench_document("learned", settings, records, metrics=metrics), args.out)
 
 
 if __name__ == "__main__":

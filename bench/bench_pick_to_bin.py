@@ -1,5 +1,6 @@
 """Benchmark of the pick-to-bin stack with the oracle goal: planning time per episode,
-real-time factor with the camera on, success over N seeded episodes. Prints JSON.
+real-time factor with the camera on, success over N seeded episodes. Prints a results
+document (docs/results_schema.md).
 
     .venv/bin/python bench/bench_pick_to_bin.py --episodes 50 --seed 1000
 """
@@ -7,6 +8,8 @@ real-time factor with the camera on, success over N seeded episodes. Prints JSON
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
 import platform
 import statistics
 import sys
@@ -14,11 +17,11 @@ import time
 from pathlib import Path
 
 
-from json_report import emit
+from json_report import bench_document, emit
 from tqdm import tqdm
 
 from learned.predictors.registry import make_goal_predictor
-from stack.reporting.episodes import summarize
+from stack.reporting.episodes import episode_metrics, episode_summary
 from stack.sim.episode import run_episode
 from stack.benchmark.scenario_sampler import sample_scenario
 
@@ -36,20 +39,21 @@ def main() -> None:
     for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="episodes", file=sys.stderr):
         results.append(run_episode(sample_scenario(seed), predictor))
     planning = sorted(r.planning_time_s for r in results if r.planning_time_s > 0)
-    report = {
-        "benchmark": "pick_to_bin",
+    settings = {
         "predictor": args.predictor,
-        "seeds": [args.seed, args.seed + args.episodes - 1],
-        "machine": {"cpus": __import__("os").cpu_count(), "python": platform.python_version()},
-        **summarize(results),
+        "first_seed": args.seed,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+    }
+    metrics = {
+        **episode_metrics(results),
         "median_planning_time_s": statistics.median(planning) if planning else None,
         "p90_planning_time_s": planning[int(0.9 * (len(planning) - 1))] if planning else None,
         "median_planning_setup_time_s": statistics.median(r.planning_setup_time_s for r in results),
         "median_episode_wall_time_s": statistics.median(r.wall_time_s for r in results),
         "total_wall_time_s": time.perf_counter() - start,
-        "failures": {r.seed: r.failure_reason for r in results if not r.success},
     }
-    emit(report, args.out)
+    records = [dataclasses.asdict(r) for r in results]
+    emit(bench_document("pick-to-bin", settings, records, episode_summary(results), metrics), args.out)
 
 
 if __name__ == "__main__":

@@ -75,11 +75,12 @@ def test_cli_writes_json_and_a_summary(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "episode 1/1 seed 0: success" in printed and "1/1 succeeded" in printed
     payload = json.loads(out.read_text())
-    episode = payload["episodes"][0]
+    assert payload["schema"] == "mlma-pick-to-bin/results" and payload["kind"] == "pick-to-bin"
+    episode = payload["records"][0]
     for key in ("seed", "target_bin", "goal_W", "success", "failure_reason", "planning_time_s",
                 "simulated_time_s", "wall_time_s"):
         assert key in episode
-    assert episode["success"] is True and payload["summary"]["successes"] == 1
+    assert episode["success"] is True and payload["summary"]["overall"]["successes"] == 1
     assert html.read_text().lower().startswith("<!doctype html") or "<html" in html.read_text()[:500].lower()
     assert payload["command"].startswith("pick-to-bin --predictor oracle") and payload["settings"]["appearances"] == "held-out"
 

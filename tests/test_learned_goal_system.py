@@ -32,7 +32,7 @@ def test_pick_to_bin_runs_an_episode_with_a_trained_model_in_the_diagram(tiny_ru
     assert pick_to_bin(["--predictor", "mlma-daml++", "--checkpoint", str(tiny_run), "--episodes", "1",
                         "--seed", "3", "--no-meshcat", "--json", str(out)]) == 0
     payload = json.loads(out.read_text())
-    episode = payload["episodes"][0]
+    episode = payload["records"][0]
     assert payload["settings"]["head"] == "C" and payload["settings"]["demo_domain"] == "human"
     # A tiny model's goal may miss, but it must have produced one and the episode an outcome.
     assert episode["goal_W"] is not None or episode["failure_reason"] is not None

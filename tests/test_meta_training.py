@@ -30,6 +30,7 @@ def _train(data, out, iterations, extra=()):
     assert train_main(argv) == 0
 
 
+@pytest.mark.slow
 def test_resume_continues_exactly(tiny_train, tmp_path):
     _train(tiny_train, tmp_path / "straight", 4)
     _train(tiny_train, tmp_path / "pieces", 2)
@@ -51,7 +52,7 @@ def test_seeded_runs_are_deterministic_and_checkpoints_round_trip(tiny_train, tm
     load_weights(tmp_path / "a", model)
     assert all(torch.equal(v, a[k]) for k, v in model.state_dict().items())
     assert eval_main(["--checkpoint", str(tmp_path / "a"), "--data", str(tiny_train), "--json", str(tmp_path / "e.json")]) == 0
-    assert set(json.loads((tmp_path / "e.json").read_text())["success"]) == {"F", "C", "C-peak"}
+    assert set(json.loads((tmp_path / "e.json").read_text())["summary"]) == {"F", "C", "C-peak"}
 
 
 def test_corrupt_or_mismatched_checkpoints_are_one_clear_error(tiny_train, tmp_path, capsys):
@@ -70,6 +71,7 @@ def test_corrupt_or_mismatched_checkpoints_are_one_clear_error(tiny_train, tmp_p
         load_run(tmp_path / "nothing")
 
 
+@pytest.mark.slow
 def test_a_tiny_problem_is_overfitted():
     torch.manual_seed(0)
     config = MlmaConfig(resolution=32, channels=8)

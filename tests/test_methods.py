@@ -128,7 +128,7 @@ def test_each_method_trains_evaluates_and_predicts_from_its_checkpoint(method, t
                       "--json", str(tmp_path / "e.json")]) == 0
     # A grid head is scored twice: C (Eq. 11) and PEAK_HEAD.
     scored = set(model.output_heads) | ({PEAK_HEAD} if "C" in model.output_heads else set())
-    assert set(json.loads((tmp_path / "e.json").read_text())["success"]) == scored
+    assert set(json.loads((tmp_path / "e.json").read_text())["summary"]) == scored
 
 
 def test_method_options_that_do_not_apply_are_refused(tiny_split, tmp_path, capsys):
@@ -136,6 +136,17 @@ def test_method_options_that_do_not_apply_are_refused(tiny_split, tmp_path, caps
     assert "--n applies to the MLMA methods" in capsys.readouterr().err
 
 
+def _evaluated_checkpoint(evaluation: Path) -> Path:
+    return Path(json.loads(evaluation.read_text())["settings"]["checkpoint"])
+
+
+def _set_evaluated_checkpoint(evaluation: Path, checkpoint: Path) -> None:
+    document = json.loads(evaluation.read_text())
+    document["settings"]["checkpoint"] = str(checkpoint)
+    evaluation.write_text(json.dumps(document))
+
+
+@pytest.mark.slow
 def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split, tmp_path, capsys):
     from learned.reporting.meta_tables import TABLE_BEGIN
     from learned.cli.meta_eval import main as meta_eval
@@ -146,7 +157,7 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
             "--rows", "daml", "mlma-daml++_n3_d0.5", "--seeds", "0", "1", "--jobs", "2",
             "--config", "--iterations", "2", "--batch", "2", "--channels", "8", "--save-every", "1"]
     assert table_runs(argv) == 0
-    assert json.loads((runs / "daml/seed1/eval_test1.json").read_text())["success"].keys() == {"F"}
+    assert json.loads((runs / "daml/seed1/eval_test1.json").read_text())["summary"].keys() == {"F"}
     # A run that has not finished (a config, no eval yet) is not listed among the seeds.
     (runs / "daml/seed2").mkdir()
     (runs / "daml/seed2/config.json").write_text((runs / "daml/seed1/config.json").read_text())
@@ -168,16 +179,16 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
     assert results.read_text().count(TABLE_BEGIN) == 1
     # The tables read each run's final weights, not RUN/best; an evaluation of another
     # checkpoint (an earlier table's RUN/best) is done again.
-    assert Path(json.loads(evaluation.read_text())["checkpoint"]) == runs / "daml/seed0"
-    evaluation.write_text(json.dumps({**json.loads(evaluation.read_text()), "checkpoint": str(runs / "daml/seed0/best")}))
+    assert _evaluated_checkpoint(evaluation) == runs / "daml/seed0"
+    _set_evaluated_checkpoint(evaluation, runs / "daml/seed0/best")
     assert table_runs(argv) == 0
-    assert Path(json.loads(evaluation.read_text())["checkpoint"]) == runs / "daml/seed0"
+    assert _evaluated_checkpoint(evaluation) == runs / "daml/seed0"
     # A record copied back without its weights counts as done while its evaluations are
     # current; one that needs evaluating again is refused, clearly.
     (runs / "daml/seed1/model.safetensors").unlink()
     assert table_runs(argv) == 0
     stale = runs / "daml/seed1/eval_test1.json"
-    stale.write_text(json.dumps({**json.loads(stale.read_text()), "checkpoint": str(runs / "daml/seed1/best")}))
+    _set_evaluated_checkpoint(stale, runs / "daml/seed1/best")
     capsys.readouterr()
     assert table_runs(argv) == 1
     assert "holds no model.safetensors to evaluate" in capsys.readouterr().err

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from learned.data.dataset import DatasetError
 from learned.reporting.markdown import write_between_markers
+from learned.reporting.results import command_line, evaluation_document, write_document
 from learned.reporting.meta_tables import (TABLE_BEGIN, TABLE_END, load_records, plot_tables, rows_from_records,
                                            table_markdown, write_records)
 from learned.training.checkpoint import CheckpointError
@@ -76,8 +77,7 @@ def main(argv=None) -> int:
         return 2
     print(json.dumps(summary))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2))
+        write_document(evaluation_document(summary, command_line("meta-eval", argv), args.limit), args.json)
     return 0
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from learned.methods.registry import method_entry
+from learned.reporting.results import checkpoint_evaluation
 from learned.reporting.table_references import FLOORS, PAPER, PAPER_SOURCE
 from learned.training.table_runs import TABLE_ROWS
 
@@ -59,7 +60,7 @@ def run_records(runs: Path) -> list[dict]:
         step = json.loads(state_path.read_text()).get("step") if state_path.is_file() else None
         evaluations = {}
         for split, path in evals.items():
-            evaluation = json.loads(path.read_text())
+            evaluation = checkpoint_evaluation(json.loads(path.read_text()))
             evaluations[split] = {key: evaluation.get(key) for key in ("checkpoint", "data", "domain", "pairs", "stride")}
             evaluations[split]["success"] = evaluation["success"]
         record = {"version": RECORD_VERSION, "label": directory.parent.name, "seed": int(directory.name.removeprefix("seed")),

@@ -1,5 +1,9 @@
 """`closed-loop-table`: `pick-to-bin --json` results gathered into a Markdown table (written
-between markers in a page) and a PNG (`stack.reporting.closed_loop_table`)."""
+between markers in a page) and a PNG (`stack.reporting.closed_loop_table`).
+
+    closed-loop-table                      # docs/results.md and docs/closed_loop.png from results/closed_loop.jsonl
+    closed-loop-table results/closed_loop.jsonl out/closed_loop/new_cell.json
+"""
 
 from __future__ import annotations
 
@@ -13,9 +17,13 @@ from stack.reporting.closed_loop_table import BEGIN, END, gather, markdown, plot
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="closed-loop-table", description=__doc__.split("\n\n")[0])
-    parser.add_argument("results", type=Path, nargs="+")
-    parser.add_argument("--markdown", type=Path, default=Path("docs/results.md"))
-    parser.add_argument("--png", type=Path, default=Path("docs/closed_loop.png"))
+    parser.add_argument("results", type=Path, nargs="*", default=[Path("results/closed_loop.jsonl")],
+                        help="pick-to-bin --json documents (.json) or files of them, one a line (.jsonl); "
+                             "a later one for the same cell wins (default: results/closed_loop.jsonl)")
+    parser.add_argument("--markdown", type=Path, default=Path("docs/results.md"),
+                        help="the page whose closed-loop markers receive the table, the rest kept (default: %(default)s)")
+    parser.add_argument("--png", type=Path, default=Path("docs/closed_loop.png"),
+                        help="the table as a bar chart (default: %(default)s)")
     args = parser.parse_args(argv)
     try:
         rows = gather(args.results)

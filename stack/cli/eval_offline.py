@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter
 from learned.data.dataset import DatasetError, open_dataset
 from learned.training.evaluation import evaluate_offline
-from learned.reporting.intervals import wilson_interval
+from learned.reporting.results import OVERALL, command_line, results_document, tally_records, write_document
 from stack.cli.common import add_predictor_options, predictor_from_args
 
 
@@ -37,17 +36,17 @@ def main(argv=None) -> int:
     except (DatasetError, ValueError) as error:
         print(f"eval-offline: error: {error}", file=sys.stderr)
         return 2
-    successes = sum(r.success for r in results)
-    low, high = wilson_interval(successes, len(results))
-    summary = {
-        "predictor": args.predictor, "data": str(args.data), "split": split, "pairs": len(results),
-        "successes": successes, "success_rate": successes / max(len(results), 1), "success_rate_95ci": [low, high],
-    }
-    print(f"{args.predictor} on {split}: {successes}/{len(results)} "
-          f"({100 * summary['success_rate']:.1f}%, 95% CI {100 * low:.1f}-{100 * high:.1f}%)")
+    records = [dataclasses.asdict(r) for r in results]
+    overall = tally_records(records)
+    low, high = overall["ci95"]
+    print(f"{args.predictor} on {split}: {overall['successes']}/{overall['trials']} "
+          f"({100 * overall['rate']:.1f}%, 95% CI {100 * low:.1f}-{100 * high:.1f}%)")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"summary": summary, "pairs": [dataclasses.asdict(r) for r in results]}, indent=2))
+        settings = {"predictor": args.predictor, "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+                    "head": getattr(predictor, "head", None), "data": str(args.data), "split": split,
+                    "limit": args.limit}
+        write_document(results_document("eval-offline", command_line("eval-offline", argv), settings, records,
+                                        {OVERALL: overall}), args.json)
     return 0
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
@@ -13,7 +12,8 @@ from learned.config import HelpFormatter
 from learned.predictors.interface import GoalPredictor
 from learned.predictors.registry import builtin_goal_predictors
 from stack.cli.common import add_predictor_options, predictor_from_args
-from stack.reporting.episodes import summarize
+from learned.reporting.results import OVERALL, command_line, write_document
+from stack.reporting.episodes import episodes_document
 from perception.augment import AUGMENTATIONS
 from stack.benchmark.demo_source import demonstration_for, demonstration_from_file
 from stack.sim.episode import EpisodeResult, run_episode
@@ -131,31 +131,28 @@ def main(argv=None) -> int:
                 path = html_path_for(args.html, scenario.seed, args.episodes)
                 path.parent.mkdir(parents=True, exist_ok=True)
                 path.write_text(meshcat.StaticHtml())
-        summary = summarize(results)
-        low, high = summary["success_rate_95ci"]
+        settings = {
+            "predictor": args.predictor,
+            "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+            "head": getattr(predictor, "head", None),
+            "demo_domain": (stored_demo.domain if stored_demo else args.demo_domain or "human")
+            if predictor.needs_demonstration else None,
+            "demo_file": args.demo,
+            "noise": args.noise,
+            "scenario": str(args.scenario) if args.scenario else None,
+            "appearances": None if args.scenario else args.appearances,
+            "first_seed": args.seed,
+            "time_step": args.time_step,
+        }
+        document = episodes_document("pick-to-bin", command_line("pick-to-bin", argv), settings, results)
+        overall = document["summary"][OVERALL]
+        low, high = overall["ci95"]
         print(
-            f"{args.predictor}: {summary['successes']}/{summary['episodes']} succeeded "
-            f"({100 * summary['success_rate']:.0f}%, 95% CI {100 * low:.0f}-{100 * high:.0f}%)"
+            f"{args.predictor}: {overall['successes']}/{overall['trials']} succeeded "
+            f"({100 * overall['rate']:.0f}%, 95% CI {100 * low:.0f}-{100 * high:.0f}%)"
         )
         if args.json:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            payload = {
-                "predictor": args.predictor,
-                "command": "pick-to-bin " + " ".join(sys.argv[1:] if argv is None else argv),
-                "settings": {
-                    "checkpoint": str(args.checkpoint) if args.checkpoint else None,
-                    "head": getattr(predictor, "head", None),
-                    "demo_domain": (stored_demo.domain if stored_demo else args.demo_domain or "human")
-                    if predictor.needs_demonstration else None,
-                    "demo_file": args.demo,
-                    "noise": args.noise,
-                    "appearances": None if args.scenario else args.appearances,
-                    "first_seed": args.seed,
-                },
-                "summary": summary,
-                "episodes": [dataclasses.asdict(r) for r in results],
-            }
-            args.json.write_text(json.dumps(payload, indent=2))
+            write_document(document, args.json)
         if meshcat is not None and not args.no_meshcat and sys.stdin.isatty():
             print("Meshcat keeps serving the recording; press Ctrl+C to quit.")
             while True:

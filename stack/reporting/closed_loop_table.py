@@ -1,16 +1,19 @@
-"""The closed-loop table: `pick-to-bin --json` results gathered into docs/results.md and a PNG,
-one row per predictor (and head), one column per demo kind, each cell with its command.
+"""The closed-loop table: `pick-to-bin --json` results (`learned.reporting.results` documents)
+gathered into docs/results.md and a PNG, one row per predictor (and head), one column per demo
+kind, each cell with its command. results/closed_loop.jsonl keeps the committed cells, one
+document a line.
 
     pick-to-bin --predictor color-match --episodes 100 --seed 2000 --no-meshcat \
         --demo-domain human --json out/closed_loop/color-match_human.json
-    closed-loop-table out/closed_loop/*.json --markdown docs/results.md \
+    closed-loop-table results/closed_loop.jsonl out/closed_loop/*.json --markdown docs/results.md \
         --png docs/closed_loop.png
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
+
+from learned.reporting.results import OVERALL, read_documents
 
 
 BEGIN = "<!-- closed-loop table: begin -->"
@@ -26,16 +29,21 @@ def column_of(settings: dict) -> str:
 
 
 def gather(paths: list[Path]) -> dict[str, dict[str, dict]]:
-    """row label -> column -> {"summary", "command"}; a later file for the same cell wins."""
+    """row label -> column -> {"summary": the overall tally, "command"}, from .json documents and
+    .jsonl files of them; a later document for the same cell wins."""
     rows: dict[str, dict[str, dict]] = {}
     for path in paths:
         try:
-            payload = json.loads(path.read_text())
-            settings = payload["settings"]
-        except (OSError, json.JSONDecodeError, KeyError) as error:
-            raise ValueError(f"{path}: not a pick-to-bin --json result ({error})") from None
-        label = payload["predictor"] + (f" ({settings['head']})" if settings.get("head") else "")
-        rows.setdefault(label, {})[column_of(settings)] = {"summary": payload["summary"], "command": payload["command"]}
+            documents = read_documents(path)
+        except OSError as error:
+            raise ValueError(f"{path}: {error}") from None
+        for document in documents:
+            if document["kind"] != "pick-to-bin":
+                raise ValueError(f"{path}: a {document['kind']} document, not a pick-to-bin one")
+            settings = document["settings"]
+            label = settings["predictor"] + (f" ({settings['head']})" if settings.get("head") else "")
+            rows.setdefault(label, {})[column_of(settings)] = {"summary": document["summary"][OVERALL],
+                                                               "command": document["command"]}
     return rows
 
 
@@ -43,8 +51,8 @@ def format_cell(entry: dict | None) -> str:
     if entry is None:
         return "-"
     s = entry["summary"]
-    low, high = s["success_rate_95ci"]
-    return f"{s['successes']}/{s['episodes']} ({100 * s['success_rate']:.0f}%, CI {100 * low:.0f}-{100 * high:.0f})"
+    low, high = s["ci95"]
+    return f"{s['successes']}/{s['trials']} ({100 * s['rate']:.0f}%, CI {100 * low:.0f}-{100 * high:.0f})"
 
 
 def markdown(rows: dict[str, dict[str, dict]]) -> str:
@@ -75,8 +83,8 @@ def plot(rows: dict[str, dict[str, dict]], path: Path) -> None:
         rates, errors = [], [[], []]
         for label in labels:
             entry = rows[label].get(key)
-            rate = entry["summary"]["success_rate"] if entry else np.nan
-            low, high = entry["summary"]["success_rate_95ci"] if entry else (np.nan, np.nan)
+            rate = entry["summary"]["rate"] if entry else np.nan
+            low, high = entry["summary"]["ci95"] if entry else (np.nan, np.nan)
             rates.append(100 * rate)
             # Wilson bounds can sit a rounding error inside the rate at 0% and 100%.
             errors[0].append(max(0.0, 100 * (rate - low)) if entry else np.nan)

@@ -1,21 +1,23 @@
-"""Aggregates of pick-to-bin episodes."""
+"""Pick-to-bin episodes as a results document (`learned.reporting.results`): one record per
+episode, their success tally and their timings."""
 
 from __future__ import annotations
 
-from learned.reporting.intervals import wilson_interval
+import dataclasses
+
+from learned.reporting.results import OVERALL, ResultsDocument, Tally, results_document, tally_records
 from stack.sim.episode import EpisodeResult
 
 
-def summarize(results: list[EpisodeResult]) -> dict:
-    successes = sum(r.success for r in results)
-    low, high = wilson_interval(successes, len(results))
+def episode_summary(results: list[EpisodeResult]) -> dict[str, Tally]:
+    return {OVERALL: tally_records(dataclasses.asdict(r) for r in results)}
+
+
+def episode_metrics(results: list[EpisodeResult]) -> dict:
+    """Planning time (episodes that planned) and the real-time factor (episodes that simulated)."""
     planned = [r.planning_time_s for r in results if r.planning_time_s > 0]
     simulated = [r for r in results if r.simulated_time_s > 0]
     return {
-        "episodes": len(results),
-        "successes": successes,
-        "success_rate": successes / len(results) if results else 0.0,
-        "success_rate_95ci": [low, high],
         "mean_planning_time_s": sum(planned) / len(planned) if planned else None,
         "max_planning_time_s": max(planned) if planned else None,
         "real_time_factor": (
@@ -23,3 +25,10 @@ def summarize(results: list[EpisodeResult]) -> dict:
             if simulated else None
         ),
     }
+
+
+def episodes_document(kind: str, command: str, settings: dict, results: list[EpisodeResult],
+                      metrics: dict | None = None) -> ResultsDocument:
+    """`results` as a document of `kind`; `metrics` adds to the episodes' own."""
+    return results_document(kind, command, settings, [dataclasses.asdict(r) for r in results],
+                            episode_summary(results), {**episode_metrics(results), **(metrics or {})})
