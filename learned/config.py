@@ -43,7 +43,9 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if "%(default)" in text or "(default" in text or action.default in (None, argparse.SUPPRESS, False, []):
+        default = action.default
+        if "%(default)" in text or "(default" in text or default is None or default is argparse.SUPPRESS \
+                or default is False or (isinstance(default, list) and not default):
             return text
         if not action.option_strings:
             return text

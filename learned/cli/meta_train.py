@@ -89,11 +89,15 @@ def _given_mapping(args, file: dict) -> dict:
     return given
 
 
-def new_run_spec(args) -> tuple[RunSpec, TaskData]:
-    """The spec of a new run from --config and the options given, and its data (which sets the
-    model's input size)."""
+def spec_from_args(args) -> RunSpec:
+    """The spec of a new run: the method's defaults, then --config, then the options given."""
     file = load_yaml(args.config) if args.config else {}
-    spec = spec_from_mappings(file, _given_mapping(args, file), where=(str(args.config), "command line"))
+    return spec_from_mappings(file, _given_mapping(args, file), where=(str(args.config), "command line"))
+
+
+def new_run_spec(args) -> tuple[RunSpec, TaskData]:
+    """spec_from_args, and the run's data (which sets the model's input size)."""
+    spec = spec_from_args(args)
     if not spec.data:
         raise ValueError("--data is required for a new run (or 'data' in --config)")
     data = TaskData.load_all(list(spec.data))

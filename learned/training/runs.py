@@ -89,10 +89,16 @@ def spec_from_mappings(*mappings: dict, where: tuple[str, ...] = ()) -> RunSpec:
     later ones overriding earlier ones, over the defaults of the method they name (its inner
     step size and support domain). `where` names each mapping in errors."""
     where = where or tuple(f"mapping {i}" for i in range(len(mappings)))
-    checked = [check_mapping(RunSpec, m, "") if m else {} for m in mappings]
+    checked = []
+    for mapping, source in zip(mappings, where):
+        try:
+            checked.append(check_mapping(RunSpec, mapping, "") if mapping else {})
+        except ConfigError as error:
+            raise ConfigError(f"{source}: {error}") from None
     method = next((m["method"] for m in reversed(checked) if "method" in m), DEFAULT_METHOD)
     if method not in method_names():
-        raise ConfigError(f"method: unknown method '{method}' (known: {', '.join(method_names())})")
+        source = next(w for m, w in zip(reversed(checked), reversed(where)) if "method" in m)
+        raise ConfigError(f"{source}: method: unknown method '{method}' (known: {', '.join(method_names())})")
     spec = RunSpec(method=method, train=TrainConfig.for_method(method))
     config_type = method_entry(method).config_type
     for mapping, source in zip(checked, where):
