@@ -110,3 +110,10 @@ def test_the_closed_loop_table_is_rebuilt_from_the_committed_documents(tmp_path)
     block = generated[generated.index(BEGIN):generated.index(END)]
     assert block == committed[committed.index(BEGIN):committed.index(END)]
     assert "| mlma-daml++ (C) | 99/100 (99%, CI 95-100) | 93/100 (93%, CI 86-97) | 96/100 (96%, CI 90-98) | - |" in block
+
+
+@pytest.mark.parametrize("name, kind", [("pick_to_bin", "bench-pick-to-bin"), ("learned", "bench-learned"),
+                                        ("demos", "bench-demos")])
+def test_the_committed_benchmark_results_are_documents(name, kind):
+    (document,) = read_documents(ROOT / f"results/bench/{name}.json")
+    _assert_document(document, kind)
