@@ -1,7 +1,7 @@
 """`closed-loop-table`: `pick-to-bin --json` results gathered into a Markdown table (written
 between markers in a page) and a PNG (`stack.reporting.closed_loop_table`).
 
-    closed-loop-table                      # docs/results.md and docs/closed_loop.png from results/closed_loop.jsonl
+    closed-loop-table   # results/closed_loop.jsonl -> docs/results.md, docs/closed_loop.png
     closed-loop-table results/closed_loop.jsonl out/closed_loop/new_cell.json
 """
 
