@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from json_report import bench_document, emit
 
+from learned.config import HelpFormatter
 from stack.benchmark.generate import generate_split
 from stack.benchmark.demo_dataset import DEFAULT_SPLITS, cameras, task_appearance
 from stack.benchmark.demos import HumanLook, render_human_demo, render_robot_demo_and_query
@@ -27,11 +28,11 @@ from stack.benchmark.scenario_sampler import sample_scenario
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--scenes", type=int, default=12)
-    parser.add_argument("--resolution", type=int, default=128)
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--out", type=Path)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--scenes", type=int, default=12, help="scenes of the timed make-demos train run")
+    parser.add_argument("--resolution", type=int, default=128, help="square image side, pixels")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="make-demos worker processes")
+    parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
     robot_camera, human_camera = cameras(args.resolution)
     scenarios = [

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from json_report import bench_document, emit
 
+from learned.config import HelpFormatter
 from learned.predictors.interface import Demonstration, GoalQuery
 from learned.predictors.registry import make_goal_predictor
 from learned.methods.base import SupportLabels
@@ -83,15 +84,15 @@ def adapt_predict_latency(predictor, resolution: int, repeats: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--methods", nargs="*", default=None)
-    parser.add_argument("--resolution", type=int, default=64)
-    parser.add_argument("--batch", type=int, default=8)
-    parser.add_argument("--iterations", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
-    parser.add_argument("--checkpoint", type=Path, help="also time the adapt + predict of this MLMA-DAML++ run")
-    parser.add_argument("--repeats", type=int, default=20)
-    parser.add_argument("--out", type=Path)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--methods", nargs="*", default=None, help="methods to time (default: all)")
+    parser.add_argument("--resolution", type=int, default=64, help="input size of the timed models, pixels")
+    parser.add_argument("--batch", type=int, default=8, help="tasks per meta-batch (the table and shipped configs')")
+    parser.add_argument("--iterations", type=int, default=3, help="timed iterations after one warm-up")
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads(), help="torch threads")
+    parser.add_argument("--checkpoint", type=Path, help="also time the adapt + predict of this MLMA-DAML++ run (default: none)")
+    parser.add_argument("--repeats", type=int, default=20, help="adapt + predict calls timed")
+    parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     settings = {

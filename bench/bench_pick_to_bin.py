@@ -20,6 +20,7 @@ from pathlib import Path
 from json_report import bench_document, emit
 from tqdm import tqdm
 
+from learned.config import HelpFormatter
 from learned.predictors.registry import make_goal_predictor
 from stack.reporting.episodes import episode_metrics, episode_summary
 from stack.sim.episode import run_episode
@@ -27,11 +28,11 @@ from stack.benchmark.scenario_sampler import sample_scenario
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=1000)
-    parser.add_argument("--predictor", default="oracle")
-    parser.add_argument("--out", type=Path)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--episodes", type=int, default=50, help="seeded episodes to run")
+    parser.add_argument("--seed", type=int, default=1000, help="scene seed of the first episode")
+    parser.add_argument("--predictor", default="oracle", help="goal predictor (pick-to-bin --list-predictors)")
+    parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
     predictor = make_goal_predictor(args.predictor)
     results = []
