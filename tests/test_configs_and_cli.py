@@ -105,6 +105,18 @@ def test_command_line_overrides_the_file_which_overrides_the_defaults(tmp_path):
     assert other.train.batch == 8 and other.train.enhance_images is False
 
 
+def test_print_config_writes_a_file_that_gives_the_same_run(tmp_path, capsys):
+    from learned.cli.meta_train import spec_from_args, train_main
+
+    argv = ["--config", str(CONFIGS / "table.yaml"), "--method", "mil", "--data", "t.h5", "--lr", "3e-4"]
+    assert train_main([*argv, "--print-config"]) == 0
+    printed = tmp_path / "printed.yaml"
+    printed.write_text(capsys.readouterr().out)
+    spec = spec_from_args(meta_train_args(*argv))
+    assert spec_from_mappings(load_yaml(printed)) == spec
+    assert spec.train.support_domain == "robot" and spec.train.inner.step_size == 0.005 and spec.train.outer_lr == 3e-4
+
+
 def test_a_run_trained_from_a_config_file_records_it(train_file, tmp_path):
     from learned.cli.meta_train import train_main
 

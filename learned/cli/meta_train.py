@@ -3,6 +3,7 @@
     meta-train --method mlma-daml++ --data train.h5 --out runs/mlma --iterations 2000
     meta-train --config configs/shipped.yaml --out runs/shipped   # a run config from a file
     meta-train --config configs/table.yaml --method daml --data data128/train.h5 --out runs/daml
+    meta-train --config configs/table.yaml --method daml --print-config   # the run config, as YAML
     meta-train --out runs/mlma --resume            # continues exactly where it stopped
     meta-train --out runs/mlma --resume --iterations 4000   # ... and on to 4000 iterations
 
@@ -15,7 +16,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from learned.config import HelpFormatter, add_options, given_options, load_yaml
+from learned.config import HelpFormatter, add_options, as_mapping, dump_yaml, given_options, load_yaml
 from learned.data.dataset import DatasetError
 from learned.data.task_data import TaskData
 from learned.methods.base import MethodConfig
@@ -42,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", type=Path, metavar="FILE.yaml",
                         help="a run config (configs/*.yaml; the keys of a run's config.json: method, model, train, "
                              "data, val, device); the options given here override it")
+    parser.add_argument("--print-config", action="store_true",
+                        help="print the run config the other options give, as YAML for --config, and exit")
     run = parser.add_argument_group("run")
     run.add_argument("--method", choices=method_names(), help=f"the method to train (default: {DEFAULT_METHOD})")
     run.add_argument("--data", type=Path, nargs="+",
@@ -112,12 +115,19 @@ def train_main(argv=None) -> int:
             print(f"{name:18s} {method_description(name)}")
         return 0
     try:
+        if args.print_config:
+            print(dump_yaml(as_mapping(spec_from_args(args))), end="")
+            return 0
         if args.out is None:
             raise ValueError("--out RUN_DIR is required (the run's directory)")
         if args.resume:
             if args.config:
                 raise ValueError("--resume continues the run's own config; --config does not apply")
-            spec = resume_spec(args.out, given_options(args, TrainConfig).get("iterations"))
+            given = given_options(args, TrainConfig)
+            ignored = sorted(set(given) - {"iterations"})
+            if ignored:
+                print(f"meta-train: note: --resume keeps the run's own {', '.join(ignored)}", file=sys.stderr)
+            spec = resume_spec(args.out, given.get("iterations"))
             train_run(spec, args.out, resume=True, device=args.device)
             return 0
         if args.out.exists() and any(args.out.iterdir()):
