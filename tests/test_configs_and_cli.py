@@ -184,13 +184,26 @@ def test_train_colour_corrector_reads_a_config_file_under_its_options(tmp_path):
 
 
 def test_every_config_file_loads_and_names_its_command():
+    from learned.training.colour_corrector import CorrectorTrainConfig
+
     files = sorted(CONFIGS.glob("*.yaml"))
-    assert [f.name for f in files] == ["gpu.yaml", "shipped.yaml", "table.yaml"]
+    assert [f.name for f in files] == ["colour_corrector.yaml", "gpu.yaml", "shipped.yaml", "table.yaml"]
     for path in files:
         header = [line for line in path.read_text().splitlines() if line.startswith("#")]
         assert header and any(f"--config configs/{path.name}" in line or "table-runs" in line for line in header)
-        spec = spec_from_mappings(load_yaml(path), where=(str(path),))
-        assert spec.method in method_names()
+        if path.name == "colour_corrector.yaml":
+            check_mapping(CorrectorTrainConfig, load_yaml(path))
+        else:
+            assert spec_from_mappings(load_yaml(path), where=(str(path),)).method in method_names()
+
+
+def test_the_colour_corrector_config_file_is_the_shipped_correctors():
+    from learned.config import from_mapping
+    from learned.training.colour_corrector import CorrectorTrainConfig
+
+    shipped = json.loads((SHIPPED / "colour_corrector/config.json").read_text())["training"]
+    assert from_mapping(CorrectorTrainConfig, load_yaml(CONFIGS / "colour_corrector.yaml")) == \
+        from_mapping(CorrectorTrainConfig, shipped)
 
 
 def test_the_table_config_file_is_the_cpu_table_config():

@@ -3,7 +3,7 @@
 
     train-colour-corrector --data data64/train.h5 --validation data64/val.h5 \
         --out out/colour_corrector --iterations 6000 --batch 32 --seed 0
-    train-colour-corrector --config FILE.yaml --out out/colour_corrector   # the fields of CorrectorTrainConfig
+    train-colour-corrector --config configs/colour_corrector.yaml --out out/colour_corrector  # the shipped one's
 
 Precedence: the defaults, then --config FILE, then the options given here."""
 
