@@ -10,7 +10,7 @@ place position from the query; MLMA-DAML++ adds the CL head on F_fused = sum_k a
 
 Our choices where the paper is silent (SPEC 4: plain DAML keypoints stay at chance; a
 descriptor pooled where the demo ended and compared with the query learns), measured in
-docs/learning_notes.md:
+docs/design.md:
 - F_k carries, besides the head's conv channels, the image's RGB and a soft hue histogram
   (`hue_bins`), average-pooled to F_k's resolution.
 - Where the demo ended: a learned attention over F_k(last) - F_k(first) plus a fixed prior,
@@ -76,7 +76,7 @@ class MlmaConfig(MethodConfig):
     # region keeps the bin's hue apart from the table's instead of averaging them.
     hue_bins: int = 32
     # Pixels below this saturation leave the hue histogram: on grey surfaces under pixel noise
-    # hue is random (docs/learning_notes.md: 0.4 chosen on the validation splits).
+    # hue is random (docs/design.md: 0.4 chosen on the validation splits).
     hue_saturation_floor: float = 0.4
     # Read a noisy demo (pixel noise measured in the demo itself) with the prior's noise test
     # and a denoised descriptor frame (layers.colour_appeared, layers.descriptor_frames); a
