@@ -3,7 +3,7 @@ the paper's reported success rates. Percent, per split; each figure names its so
 
 Floors (measured in this project, offline, within 8 cm of the target bin's centre):
 - random bin: `eval-offline --predictor random` (told the bin centres; reads no image, so the
-  figure holds at every input size). test2 shares test1's queries; it is left unmarked.
+  figure holds at every input size).
 - constant: one place position near the training mean for every query, the floor of a
   regression head that cannot tell the bins apart (`learned/predictors/floors.py`); measured on
   test1 only, as a band.
@@ -23,20 +23,20 @@ SPLITS = ("test1", "test2", "test3")
 
 FLOORS: dict[int, list[dict]] = {
     128: [
-        {"name": "random bin", "values": {"test1": 31.9, "test3": 23.1},
-         "source": "docs/results.md, offline table (eval-offline --predictor random, data128/)"},
+        {"name": "random bin", "values": {"test1": 31.9, "test2": 26.8, "test3": 23.8},
+         "source": "results/offline_128px.jsonl (eval-offline --predictor random; test2 on the tables' 800 pairs)"},
         {"name": "constant", "values": {"test1": (3.1, 5.0)},
-         "source": "docs/design.md, 'A regression head's floor' (a constant near the training mean)"},
+         "source": "docs/design.md, 'Floors' (a constant near the training mean; SPEC section 7)"},
         {"name": "hue-histogram", "values": {"test1": 95.6, "test2": 89.2, "test3": 91.9},
-         "source": "docs/results.md, offline table (eval-offline --predictor hue-histogram, data128/)"},
+         "source": "results/offline_128px.jsonl (eval-offline --predictor hue-histogram; test2 on the tables' 800 pairs)"},
     ],
     64: [
-        {"name": "random bin", "values": {"test1": 31.9, "test3": 23.1},
-         "source": "docs/results.md, offline table (same scenes; random bin reads no image)"},
+        {"name": "random bin", "values": {"test1": 31.9, "test2": 26.8, "test3": 23.8},
+         "source": "results/offline_128px.jsonl (the same scenes; random bin reads no image)"},
         {"name": "constant", "values": {"test1": (3.1, 5.0)},
-         "source": "docs/design.md, 'A regression head's floor'"},
+         "source": "docs/design.md, 'Floors'"},
         {"name": "hue-histogram", "values": {"test1": 91.2, "test2": 80.0, "test3": 90.0},
-         "source": "docs/results_64px.md, offline table (eval-offline --predictor hue-histogram, data64/)"},
+         "source": "docs/results_64px.md, offline table (eval-offline --predictor hue-histogram, data64/; test2 on all 3200 pairs)"},
     ],
 }
 
