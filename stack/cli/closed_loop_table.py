@@ -1,7 +1,8 @@
 """`closed-loop-table`: `pick-to-bin --json` results gathered into a Markdown table (written
 between markers in a page) and a PNG (`stack.reporting.closed_loop_table`).
 
-    closed-loop-table   # results/closed_loop.jsonl -> docs/results.md, docs/closed_loop.png
+    closed-loop-table                  # results/closed_loop.jsonl -> out/closed_loop.md, out/closed_loop.png
+    closed-loop-table --markdown docs/results.md --png docs/closed_loop.png   # the docs' table
     closed-loop-table results/closed_loop.jsonl out/closed_loop/new_cell.json
 """
 
@@ -11,24 +12,29 @@ import argparse
 import sys
 from pathlib import Path
 
+from learned.config import HelpFormatter
 from learned.reporting.markdown import write_between_markers
 from stack.reporting.closed_loop_table import BEGIN, END, gather, markdown, plot
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="closed-loop-table", description=__doc__.split("\n\n")[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="closed-loop-table", description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("results", type=Path, nargs="*", default=[Path("results/closed_loop.jsonl")],
                         help="pick-to-bin --json documents (.json) or files of them, one a line (.jsonl); "
                              "a later one for the same cell wins (default: results/closed_loop.jsonl)")
-    parser.add_argument("--markdown", type=Path, default=Path("docs/results.md"),
+    parser.add_argument("--markdown", type=Path, default=Path("out/closed_loop.md"),
                         help="the page whose closed-loop markers receive the table, the rest kept (default: %(default)s)")
-    parser.add_argument("--png", type=Path, default=Path("docs/closed_loop.png"),
+    parser.add_argument("--png", type=Path, default=Path("out/closed_loop.png"),
                         help="the table as a bar chart (default: %(default)s)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         rows = gather(args.results)
     except ValueError as error:
-        print(f"closed_loop_table: error: {error}", file=sys.stderr)
+        print(f"closed-loop-table: error: {error}", file=sys.stderr)
         return 2
     write_between_markers(args.markdown, markdown(rows), BEGIN, END)
     plot(rows, args.png)
