@@ -8,8 +8,7 @@ Floors (measured in this project, offline, within 8 cm of the target bin's centr
   regression head that cannot tell the bins apart (`learned/predictors/floors.py`); measured on
   test1 only, as a band.
 - hue-histogram: MLMA-DAML++'s colour pathway with fixed weights, nothing learned, read by
-  Eq. 11 (`eval-offline --predictor hue-histogram`); test2 on the tables' 800-pair subset at
-  128 px, on all 3200 pairs at 64 px.
+  Eq. 11 (`eval-offline --predictor hue-histogram`); test2 on the tables' 800-pair subset.
 
 Paper: Tables I-III of "Learning from Demonstrations via Multi-Level and Multi-Attention
 Domain-Adaptive Meta-Learning" (real UR5), keyed by this project's table row label and head.
@@ -35,8 +34,8 @@ FLOORS: dict[int, list[dict]] = {
          "source": "results/offline_128px.jsonl (the same scenes; random bin reads no image)"},
         {"name": "constant", "values": {"test1": (3.1, 5.0)},
          "source": "docs/design.md, 'Floors'"},
-        {"name": "hue-histogram", "values": {"test1": 91.2, "test2": 80.0, "test3": 90.0},
-         "source": "docs/results_64px.md, offline table (eval-offline --predictor hue-histogram, data64/; test2 on all 3200 pairs)"},
+        {"name": "hue-histogram", "values": {"test1": 91.2, "test2": 81.0, "test3": 90.0},
+         "source": "results/offline_64px.jsonl (eval-offline --predictor hue-histogram; test2 on the tables' 800 pairs)"},
     ],
 }
 
