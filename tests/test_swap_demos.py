@@ -41,3 +41,24 @@ def test_demo_free_predictors_show_no_swap_gap(two_task_split):
             assert all(r.task_id != r.query_task_id for r in swapped)
             assert all(r.task_id == r.query_task_id for r in own)
         assert all(r.success for r in evaluate_offline(make_goal_predictor("oracle"), dataset, swap_demos=True))
+
+
+def test_eval_offline_swaps_demos_and_passes_predictor_options(two_task_split, tmp_path, capsys):
+    import json
+
+    from stack.cli.eval_offline import main as eval_offline
+
+    out = tmp_path / "constant.json"
+    assert eval_offline(["--predictor", "constant", "--predictor-option", "position=[0.42, 0.0, 0.08]",
+                         "--data", str(two_task_split), "--swap-demos", "--json", str(out)]) == 0
+    assert "with swapped demos" in capsys.readouterr().out
+    document = json.loads(out.read_text())
+    assert document["settings"]["swap_demos"] is True
+    assert document["settings"]["predictor_options"] == {"position": [0.42, 0.0, 0.08]}
+    assert all(r["task_id"] != r["query_task_id"] for r in document["records"])
+    assert eval_offline(["--predictor", "constant", "--predictor-option", "position=[0.4",
+                         "--data", str(two_task_split)]) == 2
+    assert capsys.readouterr().err.strip().endswith("VALUE is not YAML")
+    assert eval_offline(["--predictor", "oracle", "--predictor-option", "bogus=1", "--data", str(two_task_split)]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "takes no option bogus" in error[0]

@@ -2,7 +2,7 @@
 between markers in a page) and a PNG (`stack.reporting.closed_loop_table`).
 
     closed-loop-table                  # results/closed_loop.jsonl -> out/closed_loop.md, out/closed_loop.png
-    closed-loop-table --markdown docs/results.md --png docs/closed_loop.png   # the docs' table
+    closed-loop-table --markdown docs/results.md --png docs/images/closed_loop.png   # the docs' table
     closed-loop-table results/closed_loop.jsonl out/closed_loop/new_cell.json
 """
 

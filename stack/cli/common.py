@@ -19,11 +19,32 @@ def add_predictor_options(parser: argparse.ArgumentParser | argparse._ArgumentGr
                         help="which head predicts (a meta-learned model's F or C; C-peak: a grid head or hue-histogram "
                              "read at its peak centroid, not Eq. 11's argmax cell centre; default: C where the "
                              "model has it, else F)")
+    parser.add_argument("--predictor-option", action="append", default=[], metavar="NAME=VALUE",
+                        help="any other option of the predictor, e.g. data=train.h5 for constant or seed=3 for random; "
+                             "VALUE is read as YAML (3, 0.5, [0.4, 0.0, 0.08], text); repeatable")
+
+
+def predictor_options(pairs: list[str]) -> dict:
+    """NAME=VALUE strings -> keyword arguments, each VALUE read as YAML."""
+    import yaml
+
+    options = {}
+    for pair in pairs:
+        name, separator, text = pair.partition("=")
+        if not separator or not name.isidentifier():
+            raise ValueError(f"--predictor-option {pair!r}: expected NAME=VALUE")
+        try:
+            options[name] = yaml.safe_load(text) if text else ""
+        except yaml.YAMLError:
+            raise ValueError(f"--predictor-option {pair!r}: VALUE is not YAML") from None
+    return options
 
 
 def predictor_from_args(args) -> GoalPredictor:
-    """The predictor named by --predictor, with --checkpoint and --head when given."""
-    kwargs = {"checkpoint": args.checkpoint} if args.checkpoint else {}
+    """The predictor named by --predictor, with --checkpoint, --head and --predictor-option when given."""
+    kwargs = predictor_options(getattr(args, "predictor_option", []))
+    if args.checkpoint:
+        kwargs["checkpoint"] = args.checkpoint
     if args.head:
         kwargs["head"] = args.head
     return make_goal_predictor(args.predictor, **kwargs)

@@ -12,7 +12,7 @@ from learned.config import HelpFormatter
 from learned.data.dataset import DatasetError, open_dataset
 from learned.training.evaluation import evaluate_offline
 from learned.reporting.results import OVERALL, command_line, results_document, tally_records, write_document
-from stack.cli.common import add_predictor_options, predictor_from_args
+from stack.cli.common import add_predictor_options, predictor_from_args, predictor_options
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,6 +21,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="registry name (pick-to-bin --list-predictors) or module:Class (required)")
     parser.add_argument("--data", type=Path, required=True, help="a split from make-demos (required)")
     parser.add_argument("--limit", type=int, help="evaluate only the first N pairs (default: all)")
+    parser.add_argument("--swap-demos", action="store_true",
+                        help="the swapped-demo control: show each query the demo of another task of the split")
+    parser.add_argument("--swap-seed", type=int, default=0, help="seed of the swapped-demo draw")
     add_predictor_options(parser)
     parser.add_argument("--json", type=Path, help="write the summary and every pair here (default: none)")
     return parser
@@ -32,19 +35,23 @@ def main(argv=None) -> int:
         predictor = predictor_from_args(args)
         with open_dataset(args.data) as dataset:
             split = dataset.attrs["split"]
-            results = evaluate_offline(predictor, dataset, args.limit)
+            results = evaluate_offline(predictor, dataset, args.limit, swap_demos=args.swap_demos,
+                                       swap_seed=args.swap_seed)
     except (DatasetError, ValueError) as error:
         print(f"eval-offline: error: {error}", file=sys.stderr)
         return 2
     records = [dataclasses.asdict(r) for r in results]
     overall = tally_records(records)
     low, high = overall["ci95"]
-    print(f"{args.predictor} on {split}: {overall['successes']}/{overall['trials']} "
+    swapped = " with swapped demos" if args.swap_demos else ""
+    print(f"{args.predictor} on {split}{swapped}: {overall['successes']}/{overall['trials']} "
           f"({100 * overall['rate']:.1f}%, 95% CI {100 * low:.1f}-{100 * high:.1f}%)")
     if args.json:
         settings = {"predictor": args.predictor, "checkpoint": str(args.checkpoint) if args.checkpoint else None,
                     "head": getattr(predictor, "head", None), "data": str(args.data), "split": split,
-                    "limit": args.limit}
+                    "limit": args.limit, "swap_demos": args.swap_demos,
+                    "swap_seed": args.swap_seed if args.swap_demos else None,
+                    "predictor_options": predictor_options(args.predictor_option)}
         write_document(results_document("eval-offline", command_line("eval-offline", argv), settings, records,
                                         {OVERALL: overall}), args.json)
     return 0

@@ -6,7 +6,7 @@ document a line.
     pick-to-bin --predictor color-match --episodes 100 --seed 2000 --no-meshcat \
         --demo-domain human --json out/closed_loop/color-match_human.json
     closed-loop-table results/closed_loop.jsonl out/closed_loop/*.json --markdown docs/results.md \
-        --png docs/closed_loop.png
+        --png docs/images/closed_loop.png
 """
 
 from __future__ import annotations
