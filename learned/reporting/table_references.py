@@ -4,9 +4,8 @@ the paper's reported success rates. Percent, per split; each figure names its so
 Floors (measured in this project, offline, within 8 cm of the target bin's centre):
 - random bin: `eval-offline --predictor random` (told the bin centres; reads no image, so the
   figure holds at every input size).
-- constant: one place position near the training mean for every query, the floor of a
-  regression head that cannot tell the bins apart (`learned/predictors/floors.py`); measured on
-  test1 only, as a band.
+- constant: the training scenes' mean target for every query, the floor of a regression head
+  that cannot tell the bins apart (`learned/predictors/floors.py`).
 - hue-histogram: MLMA-DAML++'s colour pathway with fixed weights, nothing learned, read by
   Eq. 11 (`eval-offline --predictor hue-histogram`); test2 on the tables' 800-pair subset.
 
@@ -24,16 +23,18 @@ FLOORS: dict[int, list[dict]] = {
     128: [
         {"name": "random bin", "values": {"test1": 31.9, "test2": 26.8, "test3": 23.8},
          "source": "results/offline_128px.jsonl (eval-offline --predictor random; test2 on the tables' 800 pairs)"},
-        {"name": "constant", "values": {"test1": (3.1, 5.0)},
-         "source": "docs/design.md, 'Floors' (a constant near the training mean; SPEC section 7)"},
+        {"name": "constant", "values": {"test1": 3.1, "test2": 3.1, "test3": 2.5},
+         "source": "results/offline_128px.jsonl (eval-offline --predictor constant --predictor-option "
+                   "data=TRAIN.h5: the training scenes' mean target; test2 on the tables' 800 pairs)"},
         {"name": "hue-histogram", "values": {"test1": 95.6, "test2": 89.2, "test3": 91.9},
          "source": "results/offline_128px.jsonl (eval-offline --predictor hue-histogram; test2 on the tables' 800 pairs)"},
     ],
     64: [
-        {"name": "random bin", "values": {"test1": 31.9, "test2": 26.8, "test3": 23.8},
-         "source": "results/offline_128px.jsonl (the same scenes; random bin reads no image)"},
-        {"name": "constant", "values": {"test1": (3.1, 5.0)},
-         "source": "docs/design.md, 'Floors'"},
+        {"name": "random bin", "values": {"test1": 29.4, "test2": 27.0, "test3": 21.9},
+         "source": "results/offline_64px.jsonl (eval-offline --predictor random; test2 on the tables' 800 pairs)"},
+        {"name": "constant", "values": {"test1": 4.4, "test2": 4.4, "test3": 2.5},
+         "source": "results/offline_64px.jsonl (eval-offline --predictor constant --predictor-option "
+                   "data=TRAIN.h5; test2 on the tables' 800 pairs)"},
         {"name": "hue-histogram", "values": {"test1": 91.2, "test2": 81.0, "test3": 90.0},
          "source": "results/offline_64px.jsonl (eval-offline --predictor hue-histogram; test2 on the tables' 800 pairs)"},
     ],
