@@ -161,3 +161,18 @@ def test_image_enhancement_fraction_and_kinds():
     assert ((gain - 1).abs() > 1e-3).any(dim=1).all()
     with pytest.raises(ValueError, match="unknown enhancement"):
         enhance_images(batch, np.random.default_rng(0), kinds=("blur",))
+
+
+def test_meta_eval_records_every_pair_and_swaps_demos(tiny_train, tmp_path):
+    _train(tiny_train, tmp_path / "run", 2)
+    own, swapped = tmp_path / "own.json", tmp_path / "swapped.json"
+    assert eval_main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train), "--json", str(own)]) == 0
+    assert eval_main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train), "--swap-demos",
+                      "--json", str(swapped)]) == 0
+    own, swapped = (json.loads(path.read_text()) for path in (own, swapped))
+    assert len(own["records"]) == own["summary"]["C"]["trials"] == 6
+    assert own["summary"]["C"]["successes"] == sum(r["success"]["C"] for r in own["records"])
+    assert all(r["task_id"] == r["query_task_id"] for r in own["records"])
+    assert swapped["settings"]["swap_demos"] is True
+    assert all(r["task_id"] != r["query_task_id"] for r in swapped["records"])
+    assert [r["query"] for r in swapped["records"]] == [r["query"] for r in own["records"]]

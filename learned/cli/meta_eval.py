@@ -53,6 +53,9 @@ def main(argv=None) -> int:
     parser.add_argument("--limit", type=int, help="score only the first N pairs (default: all)")
     parser.add_argument("--stride", type=int, default=1, help="score every k-th pair of each task, the start rotating over tasks (test2: every corruption kind, fewer copies; default: %(default)s, every pair)")
     parser.add_argument("--domain", choices=("human", "robot"), help="the demos the model adapts from (default: the split's own)")
+    parser.add_argument("--swap-demos", action="store_true",
+                        help="the swapped-demo control: each query adapts to the demo of another task of the split")
+    parser.add_argument("--swap-seed", type=int, default=0, help="seed of the swapped-demo draw (default: %(default)s)")
     parser.add_argument("--device", default="auto", help="torch device: auto (CUDA when present, else CPU), cpu or cuda (default: %(default)s)")
     parser.add_argument("--table", type=Path, metavar="SOURCE",
                         help="gather Tables I-III from SOURCE: a runs directory (RUNS/<row>/seed<k>/eval_<split>.json, "
@@ -71,11 +74,12 @@ def main(argv=None) -> int:
             return _tables(args)
         if args.checkpoint is None or args.data is None:
             raise ValueError("give --checkpoint and --data (or --table RUNS)")
-        summary = evaluate_checkpoint(args.checkpoint, args.data, args.limit, args.domain, args.device, args.stride)
+        summary = evaluate_checkpoint(args.checkpoint, args.data, args.limit, args.domain, args.device, args.stride,
+                                      args.swap_demos, args.swap_seed)
     except (DatasetError, CheckpointError, ValueError) as error:
         print(f"meta-eval: error: {error}", file=sys.stderr)
         return 2
-    print(json.dumps(summary))
+    print(json.dumps({key: value for key, value in summary.items() if key != "records"}))
     if args.json:
         write_document(evaluation_document(summary, command_line("meta-eval", argv), args.limit), args.json)
     return 0

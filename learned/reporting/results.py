@@ -149,14 +149,21 @@ def read_documents(path: Path) -> list[ResultsDocument]:
 # meta-eval: evaluate_checkpoint's summary (success rate per head over "pairs" pairs) as a
 # document, and back; the tables (learned.reporting.meta_tables) read either shape.
 EVALUATION_SETTINGS = ("checkpoint", "data", "split", "method", "domain", "stride")
+SWAP_SETTINGS = ("swap_demos", "swap_seed")  # present when the evaluation names them
 
 
 def evaluation_document(evaluation: dict, command: str, limit: int | None = None) -> ResultsDocument:
     """`evaluate_checkpoint`'s summary as a meta-eval document, one tally per head."""
     pairs = int(evaluation["pairs"])
     settings = {key: evaluation.get(key) for key in EVALUATION_SETTINGS} | {"limit": limit}
-    summary = {head: tally(round(rate * pairs), pairs) for head, rate in evaluation["success"].items()}
-    return results_document("meta-eval", command, settings, [], summary)
+    settings |= {key: evaluation[key] for key in SWAP_SETTINGS if key in evaluation}
+    records = evaluation.get("records") or []
+    if records:
+        summary = {head: tally(sum(bool(r["success"][head]) for r in records), len(records))
+                   for head in evaluation["success"]}
+    else:
+        summary = {head: tally(round(rate * pairs), pairs) for head, rate in evaluation["success"].items()}
+    return results_document("meta-eval", command, settings, records, summary)
 
 
 def checkpoint_evaluation(document: dict) -> dict:
@@ -169,5 +176,7 @@ def checkpoint_evaluation(document: dict) -> dict:
         raise ValueError(f"a {document['kind']} document, not a meta-eval one")
     summary = document["summary"]
     pairs = max((entry["trials"] for entry in summary.values()), default=0)
-    return {**{key: document["settings"].get(key) for key in EVALUATION_SETTINGS}, "pairs": pairs,
+    settings = document["settings"]
+    return {**{key: settings.get(key) for key in EVALUATION_SETTINGS},
+            **{key: settings[key] for key in SWAP_SETTINGS if key in settings}, "pairs": pairs,
             "success": {head: entry["rate"] for head, entry in summary.items()}}

@@ -23,7 +23,7 @@ from learned.training.checkpoint import (
     load_weights,
     save_checkpoint,
 )
-from learned.training.evaluation import SUPPORT_DOMAIN, spread_pairs
+from learned.training.evaluation import SUPPORT_DOMAIN, spread_pairs, swapped_pairs
 from learned.training.train import TrainConfig, evaluate_pairs, meta_loss, pick_device, selection_score
 
 
@@ -207,7 +207,11 @@ def _resolve(out: Path, stored: str) -> Path:
     return beside_run if beside_run.exists() or not path.exists() else path
 
 
-def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=None, device="auto", stride=1) -> dict:
+def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=None, device="auto", stride=1,
+                        swap_demos: bool = False, swap_seed: int = 0) -> dict:
+    """A checkpoint's success per head on a split's pairs (every `stride`-th of each task, the
+    first `limit`); with `swap_demos`, each query adapts to another task's demo (the
+    swapped-demo control). "records" holds one entry per pair."""
     model, train_config, _ = load_run(checkpoint)
     device = pick_device(device)
     model = model.to(device)
@@ -216,7 +220,11 @@ def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=No
     if data.resolution != model.config.resolution:
         raise ValueError(f"{data_path} is {data.resolution} px; the checkpoint expects {model.config.resolution}")
     pairs = spread_pairs(data.pairs, data.task_ids, stride)[:limit]
+    if swap_demos:
+        pairs = swapped_pairs(pairs, data.task_ids, swap_seed)
     domain = domain or SUPPORT_DOMAIN[data.split]
-    rates = evaluate_pairs(model, data, pairs, domain, train_config.inner, device)
+    records: list[dict] = []
+    rates = evaluate_pairs(model, data, pairs, domain, train_config.inner, device, records)
     return {"checkpoint": str(checkpoint), "data": str(data_path), "split": data.split, "method": model.config.method,
-            "domain": domain, "pairs": len(pairs), "stride": stride, "success": rates}
+            "domain": domain, "pairs": len(pairs), "stride": stride, "swap_demos": swap_demos,
+            "swap_seed": swap_seed if swap_demos else None, "success": rates, "records": records}

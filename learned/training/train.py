@@ -104,9 +104,11 @@ def _predict(model, phi, buffers, query, demo):
     return call(model, phi, buffers, query, demo=demo)
 
 
-def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: InnerLoopConfig, device) -> dict:
+def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: InnerLoopConfig, device,
+                   records: list | None = None) -> dict:
     """Success of each head within SUCCESS_RADIUS (table plane) of the target bin centre; a
-    CL head also as PEAK_HEAD."""
+    CL head also as PEAK_HEAD. With `records` (a list), one dict per pair is appended to it:
+    the support and query episodes, their tasks, and each head's success and error."""
     if model.needs_demo_actions and domain != "robot":
         raise ValueError(f"{model.config.method} adapts from a demo's actions; {data.split} has {domain} demos without them")
     results = {"F": [], "C": [], PEAK_HEAD: []}
@@ -120,8 +122,16 @@ def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: 
                 phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(task), inner, training=False)
             outputs = _predict(model, phi, buffers, batch.query[task : task + 1], demo)
             target = data.target_centre_W[query_id]
-            for head, position in head_positions(outputs, data, query_id).items():
-                results[head].append(bool(np.linalg.norm(position[:2] - target[:2]) <= SUCCESS_RADIUS))
+            errors = {head: float(np.linalg.norm(position[:2] - target[:2]))
+                      for head, position in head_positions(outputs, data, query_id).items()}
+            for head, error in errors.items():
+                results[head].append(error <= SUCCESS_RADIUS)
+            if records is not None:
+                support_id = chunk[task][0]
+                records.append({"support": int(support_id), "query": int(query_id),
+                                "task_id": int(data.task_ids[support_id]), "query_task_id": int(data.task_ids[query_id]),
+                                "success": {head: error <= SUCCESS_RADIUS for head, error in errors.items()},
+                                "error_m": errors})
     model.train()
     return {head: float(np.mean(v)) for head, v in results.items() if v}
 
