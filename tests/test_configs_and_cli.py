@@ -21,7 +21,8 @@ CONFIGS = ROOT / "configs"
 SHIPPED = ROOT / "learned" / "checkpoints"
 # The command-line modules whose parsers this project builds (build_parser()).
 PARSERS = ["learned.cli.meta_train", "learned.cli.train_colour_corrector", "learned.cli.table_runs",
-           "stack.cli.pick_to_bin", "stack.cli.make_demos", "stack.cli.eval_offline", "stack.cli.closed_loop_table"]
+           "stack.cli.pick_to_bin", "stack.cli.make_demos", "stack.cli.eval_offline", "stack.cli.closed_loop_table",
+           "learned.cli.meta_eval"]
 
 
 def meta_train_args(*argv):

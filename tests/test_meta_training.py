@@ -176,3 +176,19 @@ def test_meta_eval_records_every_pair_and_swaps_demos(tiny_train, tmp_path):
     assert swapped["settings"]["swap_demos"] is True
     assert all(r["task_id"] != r["query_task_id"] for r in swapped["records"])
     assert [r["query"] for r in swapped["records"]] == [r["query"] for r in own["records"]]
+
+
+def test_meta_eval_reads_an_eval_config_file_and_options_override_it(tiny_train, tmp_path, capsys):
+    _train(tiny_train, tmp_path / "run", 2)
+    config = tmp_path / "eval.yaml"
+    config.write_text("limit: 4\nstride: 1\n")
+    assert eval_main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train), "--config", str(config)]) == 0
+    assert json.loads(capsys.readouterr().out)["pairs"] == 4
+    assert eval_main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train), "--config", str(config),
+                      "--limit", "3"]) == 0
+    assert json.loads(capsys.readouterr().out)["pairs"] == 3
+    config.write_text("limmit: 4\n")
+    assert eval_main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train), "--config", str(config)]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert error == [f"meta-eval: error: {config}: limmit: unknown field (known: limit, stride, domain, swap_demos, "
+                     "swap_seed, device)"]

@@ -17,12 +17,14 @@ import json
 import sys
 from pathlib import Path
 
+from learned.config import ConfigError, HelpFormatter, add_options, check_mapping, given_options, load_yaml, merged
 from learned.data.dataset import DatasetError
 from learned.reporting.markdown import write_between_markers
 from learned.reporting.results import command_line, evaluation_document, write_document
 from learned.reporting.meta_tables import (TABLE_BEGIN, TABLE_END, load_records, plot_tables, rows_from_records,
                                            table_markdown, write_records)
 from learned.training.checkpoint import CheckpointError
+from learned.training.evaluation import EvalConfig
 from learned.training.runs import evaluate_checkpoint
 
 
@@ -45,18 +47,14 @@ def _tables(args) -> int:
     return 0
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="meta-eval", description="Offline success of a checkpoint, or the tables.")
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="meta-eval", description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--checkpoint", type=Path, help="a run directory or RUN/best to score (default: none; with --data)")
     parser.add_argument("--data", type=Path, help="the split to score, an HDF5 file of make-demos (default: none; with --checkpoint)")
     parser.add_argument("--json", type=Path, help="also write the summary to this JSON file (default: print it only)")
-    parser.add_argument("--limit", type=int, help="score only the first N pairs (default: all)")
-    parser.add_argument("--stride", type=int, default=1, help="score every k-th pair of each task, the start rotating over tasks (test2: every corruption kind, fewer copies; default: %(default)s, every pair)")
-    parser.add_argument("--domain", choices=("human", "robot"), help="the demos the model adapts from (default: the split's own)")
-    parser.add_argument("--swap-demos", action="store_true",
-                        help="the swapped-demo control: each query adapts to the demo of another task of the split")
-    parser.add_argument("--swap-seed", type=int, default=0, help="seed of the swapped-demo draw (default: %(default)s)")
-    parser.add_argument("--device", default="auto", help="torch device: auto (CUDA when present, else CPU), cpu or cuda (default: %(default)s)")
+    scoring = parser.add_argument_group("scoring (also from --config FILE, a YAML mapping of these fields)")
+    scoring.add_argument("--config", type=Path, metavar="FILE", help="an EvalConfig as YAML; options given here override it")
+    add_options(scoring, EvalConfig)
     parser.add_argument("--table", type=Path, metavar="SOURCE",
                         help="gather Tables I-III from SOURCE: a runs directory (RUNS/<row>/seed<k>/eval_<split>.json, "
                              "written by table-runs) or a record file (results/*.jsonl)")
@@ -68,20 +66,36 @@ def main(argv=None) -> int:
                              "(default: out/tables.png, unless only --record is given)")
     parser.add_argument("--record", type=Path, default=None,
                         help="with --table: also write the run records to this JSON-lines file (one line per run)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def eval_config(args) -> EvalConfig:
+    """EvalConfig's defaults, then --config FILE's fields, then the options given."""
+    file = {}
+    if args.config:
+        try:
+            file = check_mapping(EvalConfig, load_yaml(args.config))
+        except ConfigError as error:
+            message = str(error)
+            raise ConfigError(message if message.startswith(str(args.config)) else f"{args.config}: {message}") from None
+    return merged(merged(EvalConfig(), file), given_options(args, EvalConfig))
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         if args.table is not None:
             return _tables(args)
         if args.checkpoint is None or args.data is None:
             raise ValueError("give --checkpoint and --data (or --table RUNS)")
-        summary = evaluate_checkpoint(args.checkpoint, args.data, args.limit, args.domain, args.device, args.stride,
-                                      args.swap_demos, args.swap_seed)
+        config = eval_config(args)
+        summary = evaluate_checkpoint(args.checkpoint, args.data, config)
     except (DatasetError, CheckpointError, ValueError) as error:
         print(f"meta-eval: error: {error}", file=sys.stderr)
         return 2
     print(json.dumps({key: value for key, value in summary.items() if key != "records"}))
     if args.json:
-        write_document(evaluation_document(summary, command_line("meta-eval", argv), args.limit), args.json)
+        write_document(evaluation_document(summary, command_line("meta-eval", argv), config.limit), args.json)
     return 0
 
 

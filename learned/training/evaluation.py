@@ -7,11 +7,33 @@ import dataclasses
 
 import numpy as np
 
+from learned.config import option
 from learned.data.dataset import DemoDataset
 from learned.predictors.interface import Demonstration, GoalPredictor, GoalQuery
 
 SUCCESS_RADIUS = 0.08
 SUPPORT_DOMAIN = {"train": "human", "test1": "human", "test2": "human", "test3": "robot"}
+
+
+@dataclasses.dataclass
+class EvalConfig:
+    """How a checkpoint is scored on a split (meta-eval; also a --config file)."""
+
+    limit: int | None = option(None, "score only the first N pairs (none: all)")
+    stride: int = option(1, "score every k-th pair of each task, the start rotating over tasks (test2: every "
+                            "corruption kind, fewer copies)")
+    domain: str | None = option(None, "the demos the model adapts from, human or robot (none: the split's own)")
+    swap_demos: bool = option(False, "the swapped-demo control: each query adapts to the demo of another task")
+    swap_seed: int = option(0, "seed of the swapped-demo draw")
+    device: str = option("auto", "torch device: auto (CUDA when present, else CPU), cpu or cuda")
+
+    def __post_init__(self):
+        if self.limit is not None and self.limit < 1:
+            raise ValueError("limit must be at least 1")
+        if self.stride < 1:
+            raise ValueError("stride must be at least 1")
+        if self.domain not in (None, "human", "robot"):
+            raise ValueError(f"domain must be human or robot, got {self.domain!r}")
 
 
 def evaluation_pairs(dataset: DemoDataset) -> list[tuple[int, int]]:

@@ -23,7 +23,7 @@ from learned.training.checkpoint import (
     load_weights,
     save_checkpoint,
 )
-from learned.training.evaluation import SUPPORT_DOMAIN, spread_pairs, swapped_pairs
+from learned.training.evaluation import SUPPORT_DOMAIN, EvalConfig, spread_pairs, swapped_pairs
 from learned.training.train import TrainConfig, evaluate_pairs, meta_loss, pick_device, selection_score
 
 
@@ -207,11 +207,13 @@ def _resolve(out: Path, stored: str) -> Path:
     return beside_run if beside_run.exists() or not path.exists() else path
 
 
-def evaluate_checkpoint(checkpoint: Path, data_path: Path, limit=None, domain=None, device="auto", stride=1,
-                        swap_demos: bool = False, swap_seed: int = 0) -> dict:
+def evaluate_checkpoint(checkpoint: Path, data_path: Path, config: EvalConfig | None = None) -> dict:
     """A checkpoint's success per head on a split's pairs (every `stride`-th of each task, the
     first `limit`); with `swap_demos`, each query adapts to another task's demo (the
     swapped-demo control). "records" holds one entry per pair."""
+    config = config or EvalConfig()
+    limit, domain, stride = config.limit, config.domain, config.stride
+    swap_demos, swap_seed, device = config.swap_demos, config.swap_seed, config.device
     model, train_config, _ = load_run(checkpoint)
     device = pick_device(device)
     model = model.to(device)
