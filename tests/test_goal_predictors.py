@@ -68,6 +68,28 @@ def test_outside_predictor_plugs_in_as_module_and_class():
     assert predictor.predict(_query()).head == "centre"
     with pytest.raises(ValueError, match="cannot load"):
         make_goal_predictor("my_lab_predictors:Missing")
+    # Anything else is refused before it is called (os.abort would end the process).
+    with pytest.raises(ValueError, match="not a GoalPredictor subclass"):
+        make_goal_predictor("os:abort")
+    with pytest.raises(ValueError, match="abstract"):
+        make_goal_predictor("learned.predictors.interface:GoalPredictor")
+
+
+def test_a_predictor_added_at_run_time_is_listed_and_built():
+    from learned.predictors import registry
+
+    class Fixed(GoalPredictor):
+        def predict(self, query):
+            return GoalPrediction(np.array([0.4, 0.1, 0.08]), head="fixed")
+
+    registry.register_goal_predictor("fixed-for-test", Fixed)
+    try:
+        assert "fixed-for-test" in registry.available_goal_predictors()
+        assert make_goal_predictor("fixed-for-test").predict(_query()).head == "fixed"
+        with pytest.raises(ValueError, match="already registered"):
+            registry.register_goal_predictor("oracle", Fixed)
+    finally:
+        registry._ADDED.pop("fixed-for-test")
 
 
 def test_query_shapes_are_checked():

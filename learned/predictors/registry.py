@@ -4,7 +4,8 @@
     predictor = make_goal_predictor("color-match")
 
 A built-in's module is imported only when it is built. Outside predictors are named
-'module:Class' (any GoalPredictor subclass or factory), or added with `register_goal_predictor`.
+'module:Class' (a GoalPredictor subclass), or added with `register_goal_predictor` (a class or
+a factory).
 """
 
 from __future__ import annotations
@@ -69,7 +70,13 @@ def register_goal_predictor(name: str, factory: Callable[..., GoalPredictor]) ->
 def goal_predictor_factory(name: str) -> Callable[..., GoalPredictor]:
     """The class or factory `make_goal_predictor(name)` calls (imports its module)."""
     if ":" in name:
-        return _load(name, f"cannot load goal predictor '{name}'")
+        factory = _load(name, f"cannot load goal predictor '{name}'")
+        # Checked before anything is called: an outside name must be a GoalPredictor class.
+        if not (isinstance(factory, type) and issubclass(factory, GoalPredictor)):
+            raise ValueError(f"'{name}' is not a GoalPredictor subclass")
+        if inspect.isabstract(factory):
+            raise ValueError(f"'{name}' is abstract (it does not implement predict)")
+        return factory
     if name in _ADDED:
         return _ADDED[name]
     if name in _FIXED:
