@@ -1,4 +1,5 @@
 import collections
+import json
 import shutil
 
 import h5py
@@ -135,7 +136,11 @@ def test_inspect_writes_a_contact_sheet(train_file, tmp_path, capsys):
     sheet = tmp_path / "sheet.png"
     assert make_demos(["--inspect", str(train_file), "--sheet", str(sheet), "--json"]) == 0
     assert sheet.stat().st_size > 1000
-    assert '"demos_by_domain"' in capsys.readouterr().out
+    document = json.loads(capsys.readouterr().out)
+    assert document["schema"] == "mlma-pick-to-bin/results" and document["kind"] == "inspect-split"
+    assert document["metrics"]["demos_by_domain"] == {"human": 2, "robot": 2}
+    solved = document["summary"]["nearest_hue_bin_is_target"]
+    assert solved["trials"] == 2 and solved["successes"] == document["metrics"]["scenes_solved_by_nearest_hue"]
 
 
 def test_corrupted_files_are_rejected_with_a_clear_message(train_file, tmp_path):

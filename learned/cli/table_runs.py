@@ -30,8 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--rows", nargs="*", help="labels of TABLE_ROWS to run (default: all)")
     which.add_argument("--seeds", type=int, nargs="*", default=list(SEEDS), help="seeds of each row")
     which.add_argument("--jobs", type=int, default=2, help="runs at a time, one thread each")
-    which.add_argument("--train-config", type=Path, default=CPU_TABLE_CONFIG, metavar="FILE.yaml",
-                       help="the meta-train --config file of every run")
+    which.add_argument("--train-config", type=Path, metavar="FILE.yaml",
+                       help="the meta-train --config file of every run (default: configs/table.yaml of the "
+                            "checkout the package runs from)")
     which.add_argument("--config", nargs=argparse.REMAINDER, default=[], metavar="OPTION",
                        help="meta-train options over the train config's, to the end of the line "
                             "(e.g. --config --iterations 30000 --batch 16)")
@@ -42,6 +43,11 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         rows = rows_named(args.rows)
+        if args.train_config is None:
+            args.train_config = CPU_TABLE_CONFIG
+            if not args.train_config.is_file():
+                raise ValueError("configs/table.yaml is not beside this installation (run from a checkout, "
+                                 "or pass --train-config FILE.yaml)")
         if not args.train_config.is_file():
             raise ValueError(f"{args.train_config}: no such config file (pass --train-config FILE.yaml)")
         spec_from_mappings(load_yaml(args.train_config), where=(str(args.train_config),))  # a bad file fails here

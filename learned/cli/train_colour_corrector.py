@@ -1,7 +1,7 @@
 """`train-colour-corrector`: trains the demo colour corrector on every demo of a training split
 (learned.training.colour_corrector), checkpointing as it goes; `--resume` continues a run exactly.
 
-    train-colour-corrector --data data64/train.h5 --validation data64/val.h5 \
+    train-colour-corrector --data data64/train.h5 --validation data64/val.h5 \\
         --out out/colour_corrector --iterations 6000 --batch 32 --seed 0
     train-colour-corrector --config configs/colour_corrector.yaml --out out/colour_corrector  # the shipped one's
 

@@ -8,8 +8,8 @@ L_inner = sum_k alpha_k ||AO_k||^2 (Eq. 4, alpha_k of Eq. 5). The FCL head regre
 place position from the query; MLMA-DAML++ adds the CL head on F_fused = sum_k alpha_k F_k
 (Eq. 9), an M x M map trained against the one-hot target cell (Eq. 10), L = L_FCL + L_CL.
 
-Our choices where the paper is silent (SPEC 4: plain DAML keypoints stay at chance; a
-descriptor pooled where the demo ended and compared with the query learns), measured in
+Our choices where the paper is silent (plain DAML keypoints stay at chance; a descriptor
+pooled where the demo ended and compared with the query learns), measured in
 docs/design.md:
 - F_k carries, besides the head's conv channels, the image's RGB and a soft hue histogram
   (`hue_bins`), average-pooled to F_k's resolution.
@@ -174,7 +174,7 @@ class MlmaDaml(MetaModel):
             logits = self.change_attention[k](change[None]).flatten() + self.change_prior * appeared
             attention = torch.softmax(logits, dim=0)
             # Pooled from the first frame, where the demo ends: the bin as it looked before the
-            # object and the hand covered it (SPEC 4's measured relational recipe).
+            # object and the hand covered it.
             pooled = (features[0].flatten(1) * attention).sum(dim=1)
             keypoints = spatial_soft_argmax(features).T[None]  # 1 x 2C x T
             # The inner step then gives p_k + (2 eta alpha_k / |AO_k|) s_k (W h_k + b_k + s_k (d_k - p_k)).

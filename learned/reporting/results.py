@@ -135,7 +135,10 @@ def write_document(document: ResultsDocument, path: Path) -> None:
 def read_documents(path: Path) -> list[ResultsDocument]:
     """The documents of a .json file (one document) or a .jsonl file (one document a line)."""
     path = Path(path)
-    text = path.read_text()
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file of JSON documents") from None
     try:
         if path.suffix == ".jsonl":
             documents = [json.loads(line) for line in text.splitlines() if line.strip()]

@@ -18,8 +18,8 @@ CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 STATE_TENSORS_FILE = "training_state.safetensors"
 STATE_JSON_FILE = "training_state.json"
-# config.json's format: 2 stores every field of the configs the code reads; 1 (earlier runs)
-# lacks some, which load with their defaults.
+# config.json's format: 2 stores every field of the configs the code reads; format 1 lacks
+# some, which load with their defaults.
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 # The checkpoints shipped with the package (learned/checkpoints/<name>/).

@@ -47,6 +47,11 @@ class TrainConfig:
         # config.json stores the kinds as a list; one check serves the CLI and a loaded run.
         self.enhance_kinds = tuple(self.enhance_kinds)
         check_enhancements(self.enhance_fraction, self.enhance_kinds)
+        for name in ("iterations", "batch", "save_every", "validation_pairs"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if not self.outer_lr > 0:
+            raise ValueError(f"outer_lr must be positive, got {self.outer_lr}")
 
     @classmethod
     def for_method(cls, method: str, **fields) -> TrainConfig:

@@ -8,6 +8,7 @@ already on disk and never leaves a half-written one. The parts are merged at the
 from __future__ import annotations
 
 import collections
+import colorsys
 import dataclasses
 import json
 import multiprocessing
@@ -19,6 +20,7 @@ import numpy as np
 from learned.data.dataset import SCHEMA_VERSION, merge_files, open_dataset, write_episodes
 from perception.grid import GRID_SIZE
 from stack.benchmark.demo_dataset import DEFAULT_SPLITS, jobs_for, render_job
+from stack.benchmark.tasks import hue_distance
 
 MANIFEST = "manifest.json"
 
@@ -92,13 +94,28 @@ def _render_chunk(item) -> int:
     return len(chunk)
 
 
+def nearest_hue_margin(episode: dict) -> float:
+    """How far the scene's bin of nearest hue to the task's is ahead of the next (fractions of
+    the hue circle), when it is the target; 0 when another bin's hue is nearer or as near.
+    A scene with a positive margin is solved by reading the demo's hue alone."""
+    hue = episode["task_appearance"]["hue"]
+    distances = np.array([hue_distance(hue, colorsys.rgb_to_hsv(*rgba[:3])[0]) for rgba in episode["bins_rgba"]])
+    order = np.argsort(distances)
+    if order[0] != episode["target_index"] or len(order) < 2:
+        return 0.0
+    return float(distances[order[1]] - distances[order[0]])
+
+
 def summarize_split(dataset) -> dict:
-    """Counts of a split's episodes: domains, target shapes and hues, corruptions."""
+    """Counts of a split's episodes: domains, target shapes and hues, corruptions, and how
+    many scenes the nearest hue alone solves (test2's corrupted copies share test1's scenes
+    and count once)."""
     domains = collections.Counter()
     shapes = collections.Counter()
     hues = []
     augmentations = collections.Counter()
     tasks = set()
+    margins = []
     for index in range(len(dataset)):
         episode = dataset.episode(index)
         tasks.add(episode["task_id"])
@@ -110,7 +127,10 @@ def summarize_split(dataset) -> dict:
         hues.append(appearance["hue"])
         if episode["augmentation"]:
             augmentations[episode["augmentation"]] += 1
+        else:
+            margins.append(nearest_hue_margin(episode))
     histogram, _ = np.histogram(hues, bins=12, range=(0.0, 1.0))
+    solved = [m for m in margins if m > 0]
     return {
         "file": str(dataset.path),
         **dataset.attrs,
@@ -120,4 +140,8 @@ def summarize_split(dataset) -> dict:
         "target_shapes": dict(shapes),
         "target_hue_histogram_12_bins": histogram.tolist(),
         "augmentations": dict(augmentations),
+        "scenes": len(margins),
+        "scenes_solved_by_nearest_hue": len(solved),
+        "nearest_hue_margin_min": float(min(solved)) if solved else None,
+        "nearest_hue_margin_median": float(np.median(solved)) if solved else None,
     }

@@ -32,6 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.limit is not None and args.limit < 1:
+            raise ValueError(f"--limit must be at least 1, got {args.limit}")
         predictor = predictor_from_args(args)
         with open_dataset(args.data) as dataset:
             split = dataset.attrs["split"]

@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         if args.inspect:
-            return inspect(args)
+            return inspect(args, argv)
         if not args.split or not args.out:
             raise ValueError("--split and --out are required (or --inspect FILE.h5)")
         return generate(args)
@@ -60,7 +60,7 @@ def generate(args) -> int:
     return 0
 
 
-def inspect(args) -> int:
+def inspect(args, argv=None) -> int:
     from stack.benchmark.contact_sheet import draw_contact_sheet
     from stack.benchmark.generate import summarize_split
 
@@ -70,7 +70,12 @@ def inspect(args) -> int:
         draw_contact_sheet(dataset, sheet, args.rows)
     summary["contact_sheet"] = str(sheet)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        from learned.reporting.results import command_line, results_document, tally
+
+        solved = {"nearest_hue_bin_is_target": tally(summary["scenes_solved_by_nearest_hue"], summary["scenes"])}
+        document = results_document("inspect-split", command_line("make-demos", argv), {"file": str(args.inspect),
+                                    "sheet": str(sheet), "rows": args.rows}, [], solved, summary)
+        print(json.dumps(document, indent=2))
     else:
         for key, value in summary.items():
             print(f"{key}: {value}")

@@ -1,7 +1,7 @@
 """The robot's RGB-D camera: a Drake RgbdSensor rendered by VTK (headless EGL).
 
 Images are computed only when a system or a caller evaluates the sensor's output ports, so
-the camera costs nothing while the arm moves (SPEC 5: a 10 Hz camera in the loop drops the
+the camera costs nothing while the arm moves (a 10 Hz camera in the loop would drop the
 real-time factor below 1).
 """
 

@@ -26,7 +26,7 @@ from stack.sim.scene import (
     loose_object_resting_pose,
 )
 
-# SPEC 5: compliant-hydroelastic grasps hold at a 2-5 ms step.
+# Compliant-hydroelastic grasps hold at a 2-5 ms step.
 DEFAULT_TIME_STEP = 0.004
 
 
