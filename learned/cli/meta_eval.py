@@ -49,22 +49,25 @@ def _tables(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="meta-eval", description=__doc__, formatter_class=HelpFormatter)
-    parser.add_argument("--checkpoint", type=Path, help="a run directory or RUN/best to score (default: none; with --data)")
-    parser.add_argument("--data", type=Path, help="the split to score, an HDF5 file of make-demos (default: none; with --checkpoint)")
-    parser.add_argument("--json", type=Path, help="also write the summary to this JSON file (default: print it only)")
+    one = parser.add_argument_group("one checkpoint on one split")
+    one.add_argument("--checkpoint", type=Path, help="a run directory or RUN/best to score (default: none; with --data)")
+    one.add_argument("--data", type=Path, help="the split to score, an HDF5 file of make-demos (default: none; with --checkpoint)")
+    one.add_argument("--json", type=Path, help="also write the results document, every pair with it, to this file "
+                                               "(default: print the summary only)")
     scoring = parser.add_argument_group("scoring (also from --config FILE, a YAML mapping of these fields)")
     scoring.add_argument("--config", type=Path, metavar="FILE", help="an EvalConfig as YAML; options given here override it")
     add_options(scoring, EvalConfig)
-    parser.add_argument("--table", type=Path, metavar="SOURCE",
+    tables = parser.add_argument_group("Tables I-III")
+    tables.add_argument("--table", type=Path, metavar="SOURCE",
                         help="gather Tables I-III from SOURCE: a runs directory (RUNS/<row>/seed<k>/eval_<split>.json, "
                              "written by table-runs) or a record file (results/*.jsonl)")
-    parser.add_argument("--markdown", type=Path, default=None,
+    tables.add_argument("--markdown", type=Path, default=None,
                         help="with --table: the page whose table markers receive the tables, the rest of it kept "
                              "(default: out/tables.md, unless only --record is given)")
-    parser.add_argument("--png", type=Path, default=None,
+    tables.add_argument("--png", type=Path, default=None,
                         help="with --table: the tables' picture, with the floors and the paper's figures marked "
                              "(default: out/tables.png, unless only --record is given)")
-    parser.add_argument("--record", type=Path, default=None,
+    tables.add_argument("--record", type=Path, default=None,
                         help="with --table: also write the run records to this JSON-lines file (one line per run)")
     return parser
 

@@ -32,6 +32,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        missing = [path for path in args.results if not path.is_file()]
+        if missing:
+            raise ValueError(f"{missing[0]}: no such file (the default, results/closed_loop.jsonl, is relative "
+                             "to the working directory: run from the checkout, or name the files)")
         rows = gather(args.results)
     except ValueError as error:
         print(f"closed-loop-table: error: {error}", file=sys.stderr)

@@ -17,15 +17,18 @@ from stack.cli.common import add_predictor_options, predictor_from_args, predict
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="eval-offline", description=__doc__, formatter_class=HelpFormatter)
-    parser.add_argument("--predictor", required=True,
-                        help="registry name (pick-to-bin --list-predictors) or module:Class (required)")
-    parser.add_argument("--data", type=Path, required=True, help="a split from make-demos (required)")
-    parser.add_argument("--limit", type=int, help="evaluate only the first N pairs (default: all)")
-    parser.add_argument("--swap-demos", action="store_true",
-                        help="the swapped-demo control: show each query the demo of another task of the split")
-    parser.add_argument("--swap-seed", type=int, default=0, help="seed of the swapped-demo draw")
-    add_predictor_options(parser)
-    parser.add_argument("--json", type=Path, help="write the summary and every pair here (default: none)")
+    predictor = parser.add_argument_group("predictor")
+    predictor.add_argument("--predictor", required=True,
+                           help="registry name (pick-to-bin --list-predictors) or module:Class (required)")
+    add_predictor_options(predictor)
+    scoring = parser.add_argument_group("data and scoring")
+    scoring.add_argument("--data", type=Path, required=True, help="a split from make-demos (required)")
+    scoring.add_argument("--limit", type=int, help="evaluate only the first N pairs (default: all)")
+    scoring.add_argument("--swap-demos", action="store_true",
+                         help="the swapped-demo control: show each query the demo of another task of the split")
+    scoring.add_argument("--swap-seed", type=int, default=0, help="seed of the swapped-demo draw")
+    output = parser.add_argument_group("output")
+    output.add_argument("--json", type=Path, help="write the summary and every pair here (default: none)")
     return parser
 
 
