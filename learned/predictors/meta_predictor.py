@@ -86,6 +86,8 @@ class MetaPredictor(GoalPredictor):
         heatmap = None
         if "grid_logits" in outputs:
             heatmap = grid_softmax(outputs["grid_logits"][0]).cpu().numpy()
+        if not all(bool(torch.isfinite(value).all()) for value in outputs.values() if torch.is_tensor(value)):
+            raise ValueError(f"{self.method} predicted non-finite values (NaN or inf): no goal to act on")
         if self.head == "F":
             return GoalPrediction(outputs["position"][0].cpu().numpy().astype(float), head="F", heatmap=heatmap)
         height, width = query.rgb.shape[:2]

@@ -88,6 +88,8 @@ def load_weights(directory: Path, model: torch.nn.Module) -> None:
     for name, value in weights.items():
         if value.shape != expected[name].shape:
             raise CheckpointError(f"{path}: '{name}' has shape {tuple(value.shape)}, the model needs {tuple(expected[name].shape)}")
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise CheckpointError(f"{path}: '{name}' holds non-finite values (NaN or inf); the weights are broken")
     model.load_state_dict(weights)
 
 

@@ -34,13 +34,23 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
     split = DEFAULT_SPLITS[split_name]
     split = dataclasses.replace(
         split,
-        num_tasks=tasks or split.num_tasks,
-        scenes_per_task=scenes_per_task or split.scenes_per_task,
+        num_tasks=split.num_tasks if tasks is None else tasks,
+        scenes_per_task=split.scenes_per_task if scenes_per_task is None else scenes_per_task,
     )
-    if split.num_tasks < 1 or split.scenes_per_task < (1 if split.support_domain is None else 2):
-        raise ValueError("need at least one task, and two scenes per task in a test split")
+    if split.num_tasks < 1:
+        raise ValueError(f"--tasks must be at least 1, got {split.num_tasks}")
+    least = 1 if split.support_domain is None else 2
+    if split.scenes_per_task < least:
+        raise ValueError(f"--scenes-per-task must be at least {least} in a {split.name} split, got {split.scenes_per_task}")
     if not 32 <= resolution <= 512:
-        raise ValueError("the resolution must lie in [32, 512] px")
+        raise ValueError(f"--resolution must lie in [32, 512] px, got {resolution}")
+    if not 0 <= seed < 2**32:
+        raise ValueError(f"--seed must lie in [0, 2**32), got {seed}")
+    if workers < 1 or chunk < 1:
+        raise ValueError(f"--workers and --chunk must be at least 1, got {workers} and {chunk}")
+    out = Path(out)
+    if out.is_dir():
+        raise ValueError(f"--out {out} is a directory; name the .h5 file to write")
     file_attrs = {
         "schema_version": SCHEMA_VERSION,
         "split": split.name,

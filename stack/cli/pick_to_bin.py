@@ -97,6 +97,7 @@ def main(argv=None) -> int:
             raise ValueError("--episodes must be at least 1")
         if not 0.0005 <= args.time_step <= 0.01:
             raise ValueError("--time-step must lie in [0.0005, 0.01] s")
+        check_outputs(args)
         predictor = predictor_from_args(args)
         fixed_scenario = load_scenario(args.scenario) if args.scenario else None
         stored_demo, stored_task = None, None
@@ -113,46 +114,30 @@ def main(argv=None) -> int:
             if not args.no_meshcat:
                 print(f"Meshcat: {meshcat.web_url()}", flush=True)
         results = []
-        for index in range(args.episodes):
-            seed = args.seed + index
-            scenario = scenario_for(args, predictor, fixed_scenario, seed, stored_task)
-            if meshcat is not None:
-                meshcat.Delete()
-            demonstration = stored_demo
-            if predictor.needs_demonstration and demonstration is None:
-                demonstration = demonstration_for(scenario, args.demo_domain or "human", args.noise)
-            plot = html_path_for(args.plot, scenario.seed, args.episodes) if args.plot else None
-            result = run_episode(
-                scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot
-            )
-            results.append(result)
-            print(format_result(index, args.episodes, result), flush=True)
-            if args.html:
-                path = html_path_for(args.html, scenario.seed, args.episodes)
-                path.parent.mkdir(parents=True, exist_ok=True)
-                path.write_text(meshcat.StaticHtml())
-        settings = {
-            "predictor": args.predictor,
-            "checkpoint": str(args.checkpoint) if args.checkpoint else None,
-            "head": getattr(predictor, "head", None),
-            "demo_domain": (stored_demo.domain if stored_demo else args.demo_domain or "human")
-            if predictor.needs_demonstration else None,
-            "demo_file": args.demo,
-            "noise": args.noise,
-            "scenario": str(args.scenario) if args.scenario else None,
-            "appearances": None if args.scenario else args.appearances,
-            "first_seed": args.seed,
-            "time_step": args.time_step,
-        }
-        document = episodes_document("pick-to-bin", command_line("pick-to-bin", argv), settings, results)
-        overall = document["summary"][OVERALL]
-        low, high = overall["ci95"]
-        print(
-            f"{args.predictor}: {overall['successes']}/{overall['trials']} succeeded "
-            f"({100 * overall['rate']:.0f}%, 95% CI {100 * low:.0f}-{100 * high:.0f}%)"
-        )
-        if args.json:
-            write_document(document, args.json)
+        try:
+            for index in range(args.episodes):
+                seed = args.seed + index
+                scenario = scenario_for(args, predictor, fixed_scenario, seed, stored_task)
+                if meshcat is not None:
+                    meshcat.Delete()
+                demonstration = stored_demo
+                if predictor.needs_demonstration and demonstration is None:
+                    demonstration = demonstration_for(scenario, args.demo_domain or "human", args.noise)
+                plot = html_path_for(args.plot, scenario.seed, args.episodes) if args.plot else None
+                result = run_episode(
+                    scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot
+                )
+                results.append(result)
+                print(format_result(index, args.episodes, result), flush=True)
+                if args.html:
+                    html_path_for(args.html, scenario.seed, args.episodes).write_text(meshcat.StaticHtml())
+        except KeyboardInterrupt:
+            # The finished episodes still get their summary and --json; the exit code says so.
+            print(f"pick-to-bin: interrupted after {len(results)} of {args.episodes} episodes", file=sys.stderr)
+            if results:
+                _report(args, argv, predictor, stored_demo, results)
+            return 130
+        _report(args, argv, predictor, stored_demo, results)
         if meshcat is not None and not args.no_meshcat and sys.stdin.isatty():
             print("Meshcat keeps serving the recording; press Ctrl+C to quit.")
             while True:
@@ -163,6 +148,43 @@ def main(argv=None) -> int:
         print(f"pick-to-bin: error: {error}", file=sys.stderr)
         return 2
     return 0
+
+
+def _report(args, argv, predictor, stored_demo, results: list[EpisodeResult]) -> None:
+    """The summary line, and the results document in --json."""
+    settings = {
+        "predictor": args.predictor,
+        "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+        "head": getattr(predictor, "head", None),
+        "demo_domain": (stored_demo.domain if stored_demo else args.demo_domain or "human")
+        if predictor.needs_demonstration else None,
+        "demo_file": args.demo,
+        "noise": args.noise,
+        "scenario": str(args.scenario) if args.scenario else None,
+        "appearances": None if args.scenario else args.appearances,
+        "first_seed": args.seed,
+        "episodes_asked": args.episodes,
+        "time_step": args.time_step,
+    }
+    document = episodes_document("pick-to-bin", command_line("pick-to-bin", argv), settings, results)
+    overall = document["summary"][OVERALL]
+    low, high = overall["ci95"]
+    print(
+        f"{args.predictor}: {overall['successes']}/{overall['trials']} succeeded "
+        f"({100 * overall['rate']:.0f}%, 95% CI {100 * low:.0f}-{100 * high:.0f}%)"
+    )
+    if args.json:
+        write_document(document, args.json)
+
+
+def check_outputs(args) -> None:
+    """--json, --html and --plot, checked (and their folders made) before any episode runs."""
+    for flag, path in (("--json", args.json), ("--html", args.html), ("--plot", args.plot)):
+        if path is None:
+            continue
+        if path.is_dir():
+            raise ValueError(f"{flag} {path} is a directory; name the file to write")
+        path.parent.mkdir(parents=True, exist_ok=True)
 
 
 def format_result(index: int, count: int, result: EpisodeResult) -> str:

@@ -1,0 +1,73 @@
+"""Mistakes a user can make, and faults: one line, exit 2 (130 when interrupted), before any work
+where the input shows it, and nothing already finished is lost."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file, save_file
+
+from learned.cli.meta_eval import main as meta_eval
+from learned.cli.meta_train import train_main
+from stack.cli.make_demos import main as make_demos
+
+
+def _error_line(capsys) -> str:
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+@pytest.mark.parametrize("option, value, says", [("--tasks", "0", "--tasks must be at least 1"),
+                                                  ("--scenes-per-task", "1", "--scenes-per-task must be at least 2"),
+                                                  ("--chunk", "0", "--chunk must be at least 1"),
+                                                  ("--seed", "-1", "--seed must lie in")])
+def test_make_demos_refuses_out_of_range_counts_before_any_work(tmp_path, capsys, option, value, says):
+    out = tmp_path / "t.h5"
+    assert make_demos(["--split", "test1", "--tasks", "1", "--resolution", "32", "--out", str(out),
+                       option, value]) == 2
+    assert says in _error_line(capsys)
+    assert not out.exists() and not (tmp_path / "t.h5.parts").exists()
+
+
+def test_a_checkpoint_with_non_finite_weights_is_refused(train_file, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert train_main(["--method", "daml", "--data", str(train_file), "--out", str(run), "--iterations", "1",
+                       "--batch", "1", "--channels", "8", "--save-every", "1"]) == 0
+    weights = load_file(str(run / "model.safetensors"))
+    name = next(k for k, v in weights.items() if v.is_floating_point())
+    weights[name] = torch.full_like(weights[name], float("nan"))
+    save_file(weights, str(run / "model.safetensors"))
+    capsys.readouterr()
+    assert meta_eval(["--checkpoint", str(run), "--data", str(train_file)]) == 2
+    assert "non-finite" in _error_line(capsys)
+
+
+def test_pick_to_bin_checks_its_outputs_before_the_first_episode(tmp_path, capsys, monkeypatch):
+    import stack.cli.pick_to_bin as cli
+
+    monkeypatch.setattr(cli, "run_episode", lambda *a, **k: pytest.fail("an episode ran"))
+    assert cli.main(["--predictor", "oracle", "--no-meshcat", "--json", str(tmp_path)]) == 2
+    assert "is a directory" in _error_line(capsys)
+
+
+def test_an_interrupted_batch_keeps_its_finished_episodes(tmp_path, capsys, monkeypatch):
+    import stack.cli.pick_to_bin as cli
+
+    real = cli.run_episode
+    calls = []
+
+    def interrupted_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cli, "run_episode", interrupted_second)
+    out = tmp_path / "sub" / "r.json"
+    assert cli.main(["--predictor", "oracle", "--no-meshcat", "--episodes", "3", "--json", str(out)]) == 130
+    assert "interrupted after 1 of 3 episodes" in capsys.readouterr().err
+    document = json.loads(out.read_text())
+    assert len(document["records"]) == 1 and document["settings"]["episodes_asked"] == 3
