@@ -71,3 +71,25 @@ def test_an_interrupted_batch_keeps_its_finished_episodes(tmp_path, capsys, monk
     assert "interrupted after 1 of 3 episodes" in capsys.readouterr().err
     document = json.loads(out.read_text())
     assert len(document["records"]) == 1 and document["settings"]["episodes_asked"] == 3
+
+
+def test_one_option_mistakes_are_one_line(tmp_path, capsys, train_file, test1_file):
+    from stack.cli.pick_to_bin import main as pick_to_bin
+
+    assert train_main(["--data", str(train_file), "--out", str(tmp_path / "r"), "--model-option", "num_heads=abc"]) == 2
+    assert _error_line(capsys).endswith("num_heads is an int")
+    listed = tmp_path / "listed"
+    listed.mkdir()
+    (listed / "config.json").write_text("[1, 2]")
+    assert meta_eval(["--checkpoint", str(listed), "--data", str(test1_file)]) == 2
+    assert "expected a JSON object" in _error_line(capsys)
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("\n")
+    assert pick_to_bin(["--scenario", str(empty), "--no-meshcat"]) == 2
+    assert _error_line(capsys).endswith("the scenario file is empty")
+    run = tmp_path / "daml"
+    assert train_main(["--method", "daml", "--data", str(train_file), "--out", str(run), "--iterations", "1",
+                       "--batch", "1", "--channels", "8", "--save-every", "1"]) == 0
+    capsys.readouterr()
+    assert meta_eval(["--checkpoint", str(run), "--data", str(test1_file), "--domain", "robot"]) == 2
+    assert "holds no robot demos" in _error_line(capsys)

@@ -64,6 +64,8 @@ def load_config(directory: Path) -> dict:
         config = json.loads(path.read_text())
     except json.JSONDecodeError as error:
         raise CheckpointError(f"{path}: corrupt JSON ({error})") from None
+    if not isinstance(config, dict):
+        raise CheckpointError(f"{path}: expected a JSON object of the run's config, got {type(config).__name__}")
     if config.get("format_version") not in READABLE_VERSIONS:
         raise CheckpointError(f"{path}: format_version {config.get('format_version')}, expected one of "
                               f"{', '.join(map(str, READABLE_VERSIONS))}")

@@ -58,7 +58,11 @@ def model_options(method: str, options: list[str]) -> dict:
                 raise ValueError(f"--model-option {option!r}: {name} is true or false")
             parsed[name] = text.lower() == "true"
         else:
-            parsed[name] = {"int": int, "float": float}.get(kind, str)(text)
+            convert = {"int": int, "float": float}.get(kind, str)
+            try:
+                parsed[name] = convert(text)
+            except ValueError:
+                raise ValueError(f"--model-option {option!r}: {name} is {'an' if kind == 'int' else 'a'} {kind}") from None
     return parsed
 
 
@@ -225,6 +229,9 @@ def evaluate_checkpoint(checkpoint: Path, data_path: Path, config: EvalConfig | 
     if swap_demos:
         pairs = swapped_pairs(pairs, data.task_ids, swap_seed)
     domain = domain or SUPPORT_DOMAIN[data.split]
+    if domain not in data.has_demo or not data.has_demo[domain].any():
+        raise ValueError(f"{data_path} holds no {domain} demos (its split, {data.split}, has "
+                         f"{', '.join(d for d, has in data.has_demo.items() if has.any()) or 'none'})")
     records: list[dict] = []
     rates = evaluate_pairs(model, data, pairs, domain, train_config.inner, device, records)
     return {"checkpoint": str(checkpoint), "data": str(data_path), "split": data.split, "method": model.config.method,

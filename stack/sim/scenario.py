@@ -103,6 +103,8 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def scenario_from_yaml_text(text: str, source: str = "<string>") -> Scenario:
+    if not text.strip():
+        raise ScenarioError(f"{source}: the scenario file is empty")
     try:
         raw = yaml_load(data=text)
     except Exception as error:  # yaml's parser errors carry the line; keep only the message
