@@ -93,3 +93,28 @@ def test_one_option_mistakes_are_one_line(tmp_path, capsys, train_file, test1_fi
     capsys.readouterr()
     assert meta_eval(["--checkpoint", str(run), "--data", str(test1_file), "--domain", "robot"]) == 2
     assert "holds no robot demos" in _error_line(capsys)
+
+
+@pytest.mark.parametrize("corrupt, says", [
+    (lambda f, e: f["episodes"][e]["target_centre_W"].__setitem__(0, float("nan")), "'target_centre_W' holds non-finite"),
+    (lambda f, e: f["episodes"][e].attrs.__setitem__("target_index", 99), "'target_index' is 99"),
+    (lambda f, e: f["episodes"][e]["grid_cell"].__setitem__(slice(None), [99, -5]), "'grid_cell' is [99, -5]"),
+    (lambda f, e: f.attrs.__setitem__("resolution", 20000), "'resolution' is 20000 px"),
+])
+def test_dataset_values_are_checked(test1_file, tmp_path, capsys, corrupt, says):
+    import shutil
+
+    import h5py
+
+    from learned.data.dataset import DatasetError, open_dataset
+    from stack.cli.eval_offline import main as eval_offline
+
+    broken = tmp_path / "broken.h5"
+    shutil.copy(test1_file, broken)
+    with h5py.File(broken, "a") as file:
+        corrupt(file, sorted(file["episodes"])[0])
+    with pytest.raises(DatasetError, match=r"broken\.h5"):
+        with open_dataset(broken) as dataset:
+            [dataset.episode(i) for i in range(len(dataset))]
+    assert eval_offline(["--predictor", "oracle", "--data", str(broken)]) == 2
+    assert says in _error_line(capsys)

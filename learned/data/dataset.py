@@ -110,6 +110,7 @@ class DemoDataset:
         for name in EPISODE_ATTRS:
             value = _plain(group.attrs[name])
             episode[name] = json.loads(value) if name == "task_appearance" else value
+        _check_values(self.path, episode, int(self._file.attrs["grid_size"]))
         return episode
 
     def close(self) -> None:
@@ -152,6 +153,14 @@ def _validate(path: Path, file: h5py.File) -> None:
     if "episodes" not in file or len(file["episodes"]) == 0:
         raise DatasetError(f"{path}: field 'episodes' is missing or empty")
     resolution = int(file.attrs["resolution"])
+    if not 32 <= resolution <= 512:
+        raise DatasetError(f"{path}: file attribute 'resolution' is {resolution} px; splits are 32-512 px")
+    grid_size = int(file.attrs["grid_size"])
+    if not 1 <= grid_size <= resolution // 4:
+        raise DatasetError(f"{path}: file attribute 'grid_size' is {grid_size}; expected 1-{resolution // 4}")
+    split = _plain(file.attrs["split"])
+    if split not in SPLITS:
+        raise DatasetError(f"{path}: file attribute 'split' is {split!r}; expected one of {', '.join(SPLITS)}")
     for name, group in file["episodes"].items():
         sizes = {"R": resolution}
         for field, (kind, shape, required) in EPISODE_FIELDS.items():
@@ -178,6 +187,25 @@ def _validate(path: Path, file: h5py.File) -> None:
         for attribute in EPISODE_ATTRS:
             if attribute not in group.attrs:
                 raise DatasetError(f"{path}: episode {name} lacks attribute '{attribute}'")
+
+
+# The labels and geometry every label is recomputed from: finite numbers, in range. Checked as
+# each episode is read (reading them all when a file opens would double its opening time).
+_FINITE_FIELDS = ("bins_pose", "bins_size", "target_centre_W", "place_W", "robot_camera_K", "robot_camera_X_WC")
+
+
+def _check_values(path: Path, episode: dict, grid_size: int) -> None:
+    name = f"{episode['id']:06d}"
+    for field in _FINITE_FIELDS:
+        if not np.all(np.isfinite(episode[field])):
+            raise DatasetError(f"{path}: episode {name} field '{field}' holds non-finite values")
+    bins = len(episode["bins_pose"])
+    target = episode["target_index"]
+    if not isinstance(target, int) or not 0 <= target < bins:
+        raise DatasetError(f"{path}: episode {name} attribute 'target_index' is {target!r}; the scene has {bins} bins")
+    cell = np.asarray(episode["grid_cell"])
+    if np.any(cell < 0) or np.any(cell >= grid_size):
+        raise DatasetError(f"{path}: episode {name} field 'grid_cell' is {cell.tolist()}; cells are 0-{grid_size - 1}")
 
 
 def _plain(value):
