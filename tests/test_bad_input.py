@@ -118,3 +118,59 @@ def test_dataset_values_are_checked(test1_file, tmp_path, capsys, corrupt, says)
             [dataset.episode(i) for i in range(len(dataset))]
     assert eval_offline(["--predictor", "oracle", "--data", str(broken)]) == 2
     assert says in _error_line(capsys)
+
+
+def _make_demos_command(out, tasks):
+    import sys
+    from pathlib import Path
+
+    return [str(Path(sys.executable).with_name("make-demos")), "--split", "train", "--tasks", str(tasks),
+            "--scenes-per-task", "2", "--resolution", "32", "--out", str(out), "--workers", "2", "--chunk", "1"]
+
+
+def test_make_demos_workers_do_not_import_from_the_working_directory(tmp_path):
+    """A `multiprocessing/` package in the working directory would shadow the standard library
+    in every spawned worker; the workers never look there."""
+    import subprocess
+
+    shadow = tmp_path / "multiprocessing"
+    shadow.mkdir()
+    (shadow / "__init__.py").write_text("raise SystemExit('the working directory was imported')\n")
+    result = subprocess.run(_make_demos_command(tmp_path / "train.h5", 2), cwd=tmp_path, capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "train.h5").is_file()
+
+
+def test_a_dead_make_demos_worker_ends_the_run_and_the_parts_stay(tmp_path):
+    """One worker is killed mid-run: the run ends with one line and exit 1 instead of hanging,
+    and the parts already written stay for the rerun."""
+    import os
+    import signal
+    import subprocess
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "train.h5"
+    process = subprocess.Popen(_make_demos_command(out, 6), cwd=tmp_path, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    parts = out.with_name(out.name + ".parts")
+    while time.time() < deadline and not (parts.is_dir() and list(parts.glob("part_*.h5"))):
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.2)
+    children = subprocess.run(["pgrep", "-P", str(process.pid)], capture_output=True, text=True).stdout.split()
+    workers = [int(pid) for pid in children
+               if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")]
+    assert workers, "no worker process found"
+    os.kill(workers[0], signal.SIGKILL)
+    try:
+        _, err = process.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        pytest.fail("make-demos hung after a worker died")
+    if process.returncode == 0:
+        pytest.skip("the run finished before the worker was killed")
+    assert process.returncode == 1
+    assert "a worker process died" in err and "Traceback" not in err
+    assert list(parts.glob("part_*.h5"))  # kept for the rerun

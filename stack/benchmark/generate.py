@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import collections
 import colorsys
+import concurrent.futures
+import concurrent.futures.process
 import dataclasses
 import json
 import multiprocessing
+import os
 import shutil
 from pathlib import Path
 
@@ -83,10 +86,7 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
         print(f"resuming: {done_scenes} of {len(jobs)} scenes already on disk")
     with tqdm(total=len(jobs), initial=done_scenes, desc=f"{split.name} scenes", unit="scene") as progress:
         if workers > 1 and len(todo) > 1:
-            context = multiprocessing.get_context("spawn")
-            with context.Pool(workers) as pool:
-                for count in pool.imap_unordered(_render_chunk, todo):
-                    progress.update(count)
+            render_in_workers(todo, workers, progress.update)
         else:
             for item in todo:
                 progress.update(_render_chunk(item))
@@ -95,6 +95,40 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
     with open_dataset(out) as dataset:
         print(f"wrote {out}: {len(dataset)} episodes, {split.num_tasks} tasks")
     return out
+
+
+class WorkerDied(RuntimeError):
+    """A worker process ended without finishing its chunk (killed, or out of memory)."""
+
+
+def render_in_workers(todo: list, workers: int, done, executor_type=None) -> None:
+    """Renders the chunks of `todo` in `workers` spawned processes, calling done(scenes) as each
+    finishes. A worker that dies ends the run with WorkerDied instead of a hang; the parts
+    already written stay, so the same command resumes. The workers do not put the working
+    directory on their import path (PYTHONSAFEPATH), so a folder there cannot shadow a module."""
+    executor_type = executor_type or concurrent.futures.ProcessPoolExecutor
+    safe_path = os.environ.get("PYTHONSAFEPATH")
+    os.environ["PYTHONSAFEPATH"] = "1"  # read by the workers as they start
+    try:
+        _render_all(todo, workers, done, executor_type)
+    finally:
+        if safe_path is None:
+            os.environ.pop("PYTHONSAFEPATH", None)
+        else:
+            os.environ["PYTHONSAFEPATH"] = safe_path
+
+
+def _render_all(todo: list, workers: int, done, executor_type) -> None:
+    with executor_type(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(_render_chunk, item): item for item in todo}
+        try:
+            for future in concurrent.futures.as_completed(futures):
+                done(future.result())
+        except concurrent.futures.process.BrokenProcessPool:
+            for future in futures:
+                future.cancel()
+            raise WorkerDied("a worker process died (killed, or out of memory) while rendering; the parts "
+                             "finished so far are kept: run the same command again to resume") from None
 
 
 def _render_chunk(item) -> int:

@@ -47,6 +47,13 @@ def main(argv=None) -> int:
     except (DatasetError, ValueError, OSError) as error:
         print(f"make-demos: error: {error}", file=sys.stderr)
         return 2
+    except RuntimeError as error:
+        from stack.benchmark.generate import WorkerDied
+
+        if not isinstance(error, WorkerDied):
+            raise
+        print(f"make-demos: error: {error}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("make-demos: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
