@@ -199,6 +199,16 @@ def load_yaml(path: Path) -> dict:
     return data
 
 
+def load_file(cls, path: Path) -> dict:
+    """A YAML file's fields of `cls`, type-checked (check_mapping), for `merged`; ConfigError
+    naming the file and the field."""
+    try:
+        return check_mapping(cls, load_yaml(path))
+    except ConfigError as error:
+        message = str(error)
+        raise ConfigError(message if message.startswith(str(path)) else f"{path}: {message}") from None
+
+
 def dump_yaml(mapping: dict) -> str:
     return yaml.safe_dump(mapping, sort_keys=False)
 

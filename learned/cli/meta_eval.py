@@ -17,7 +17,7 @@ import json
 import sys
 from pathlib import Path
 
-from learned.config import ConfigError, HelpFormatter, add_options, check_mapping, given_options, load_yaml, merged
+from learned.config import HelpFormatter, add_options, given_options, load_file, merged
 from learned.data.dataset import DatasetError
 from learned.reporting.markdown import write_between_markers
 from learned.reporting.results import command_line, evaluation_document, write_document
@@ -74,13 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def eval_config(args) -> EvalConfig:
     """EvalConfig's defaults, then --config FILE's fields, then the options given."""
-    file = {}
-    if args.config:
-        try:
-            file = check_mapping(EvalConfig, load_yaml(args.config))
-        except ConfigError as error:
-            message = str(error)
-            raise ConfigError(message if message.startswith(str(args.config)) else f"{args.config}: {message}") from None
+    file = load_file(EvalConfig, args.config) if args.config else {}
     return merged(merged(EvalConfig(), file), given_options(args, EvalConfig))
 
 

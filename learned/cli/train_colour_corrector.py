@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from learned.config import ConfigError, HelpFormatter, add_options, check_mapping, given_options, load_yaml, merged
+from learned.config import HelpFormatter, add_options, given_options, load_file, merged
 from learned.data.dataset import DatasetError
 from learned.training.checkpoint import CheckpointError
 from learned.training.colour_corrector import CorrectorTrainConfig, resumed_config, train_corrector
@@ -44,10 +44,7 @@ def config_from_args(args) -> CorrectorTrainConfig:
         return merged(resumed_config(args.out), {k: v for k, v in given.items() if k in RESUMABLE_OPTIONS})
     config = CorrectorTrainConfig()
     if args.config:
-        try:
-            config = merged(config, check_mapping(CorrectorTrainConfig, load_yaml(args.config)))
-        except ConfigError as error:
-            raise ConfigError(f"{args.config}: {error}" if str(args.config) not in str(error) else str(error)) from None
+        config = merged(config, load_file(CorrectorTrainConfig, args.config))
     return merged(config, given)
 
 
