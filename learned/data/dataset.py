@@ -100,6 +100,15 @@ class DemoDataset:
     def __len__(self) -> int:
         return len(self.episode_names)
 
+    def attribute(self, name: str) -> list:
+        """One attribute (EPISODE_ATTRS) of every episode, without reading their frames."""
+        return [_plain(self._file["episodes"][episode].attrs[name]) for episode in self.episode_names]
+
+    def field(self, name: str) -> np.ndarray:
+        """One fixed-shape field (e.g. "target_centre_W") of every episode, stacked, without
+        reading their frames."""
+        return np.stack([self._file["episodes"][episode][name][()] for episode in self.episode_names])
+
     def episode(self, index: int) -> dict:
         group = self._file["episodes"][self.episode_names[index]]
         episode = {"id": int(self.episode_names[index])}

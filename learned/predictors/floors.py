@@ -25,10 +25,7 @@ def mean_target(data: str | Path) -> np.ndarray:
     from learned.data.dataset import open_dataset
 
     with open_dataset(data) as dataset:
-        targets = [dataset.episode(index)["target_centre_W"] for index in range(len(dataset))]
-    if not targets:
-        raise ValueError(f"{data} holds no episodes")
-    return np.mean(np.asarray(targets, dtype=float), axis=0)
+        return np.mean(dataset.field("target_centre_W").astype(float), axis=0)
 
 
 class ConstantPredictor(GoalPredictor):

@@ -40,11 +40,8 @@ def evaluation_pairs(dataset: DemoDataset) -> list[tuple[int, int]]:
     """(support episode, query episode) index pairs: in a test split every scene-0 episode
     (each augmented copy in test2) with its task's scene 1; in train, scene k with k + 1."""
     by_task: dict[int, dict[int, list[int]]] = {}
-    for index in range(len(dataset)):
-        name = dataset.episode_names[index]
-        group = dataset._file["episodes"][name]
-        task, scene = int(group.attrs["task_id"]), int(group.attrs["scene_index"])
-        by_task.setdefault(task, {}).setdefault(scene, []).append(index)
+    for index, (task, scene) in enumerate(zip(dataset.attribute("task_id"), dataset.attribute("scene_index"))):
+        by_task.setdefault(int(task), {}).setdefault(int(scene), []).append(index)
     pairs = []
     for task in sorted(by_task):
         scenes = by_task[task]
@@ -129,8 +126,7 @@ def evaluate_offline(predictor: GoalPredictor, dataset: DemoDataset, limit: int 
     domain = domain or SUPPORT_DOMAIN[dataset.attrs["split"]]
     pairs = evaluation_pairs(dataset)[:limit]
     if swap_demos:
-        task_ids = [int(dataset._file["episodes"][name].attrs["task_id"]) for name in dataset.episode_names]
-        pairs = swapped_pairs(pairs, task_ids, swap_seed)
+        pairs = swapped_pairs(pairs, dataset.attribute("task_id"), swap_seed)
     results = []
     for support_index, query_index in pairs:
         support, query = dataset.episode(support_index), dataset.episode(query_index)
