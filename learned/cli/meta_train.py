@@ -30,7 +30,8 @@ from learned.methods.registry import (
     method_names,
 )
 from learned.training.checkpoint import CheckpointError
-from learned.training.runs import RunSpec, model_options, resume_spec, spec_from_mappings, train_run
+from learned.training.runs import (RunSpec, check_new_run_directory, model_options, resume_spec, spec_from_mappings,
+                                   train_run)
 from learned.training.train import TrainConfig
 
 # The MLMA methods' own model options: flag -> (MlmaConfig's field, help).
@@ -130,8 +131,7 @@ def train_main(argv=None) -> int:
             spec = resume_spec(args.out, given.get("iterations"))
             train_run(spec, args.out, resume=True, device=args.device)
             return 0
-        if args.out.exists() and any(args.out.iterdir()):
-            raise ValueError(f"{args.out} is not empty; use --resume or another --out")
+        check_new_run_directory(args.out)  # before the data is loaded
         spec, data = new_run_spec(args)
         train_run(spec, args.out, data=data)
         return 0

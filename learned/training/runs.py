@@ -128,6 +128,13 @@ def resume_spec(out: Path, iterations: int | None = None) -> RunSpec:
                    _resolve(out, saved["val"]) if saved.get("val") else None)
 
 
+def check_new_run_directory(out: Path) -> None:
+    """A new run needs an empty or missing directory (ValueError otherwise)."""
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} is not empty; use --resume or another --out")
+
+
 def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None = None,
               data: TaskData | None = None) -> None:
     """Meta-trains spec's method into `out`: checkpoints every `save_every` iterations (and
@@ -138,8 +145,8 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
     from tqdm import tqdm
 
     out = Path(out)
-    if not resume and out.exists() and any(out.iterdir()):
-        raise ValueError(f"{out} is not empty; use --resume or another --out")
+    if not resume:
+        check_new_run_directory(out)
     train_config = spec.train
     data = data or TaskData.load_all(spec.data)
     device = pick_device(device or spec.device)

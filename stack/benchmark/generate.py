@@ -63,7 +63,6 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
         "num_tasks": split.num_tasks,
         "scenes_per_task": split.scenes_per_task,
     }
-    out = Path(out)
     if out.is_file():
         with open_dataset(out) as existing:
             if existing.attrs == file_attrs:
