@@ -154,9 +154,10 @@ def test_a_dead_make_demos_worker_ends_the_run_and_the_parts_stay(tmp_path):
     out = tmp_path / "train.h5"
     process = subprocess.Popen(_make_demos_command(out, 6), cwd=tmp_path, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
     parts = out.with_name(out.name + ".parts")
-    while time.time() < deadline and not (parts.is_dir() and list(parts.glob("part_*.h5"))):
+    for _ in range(600):  # poll until the first part is on disk (at most 600 polls 0.2 s apart)
+        if parts.is_dir() and list(parts.glob("part_*.h5")):
+            break
         assert process.poll() is None, process.communicate()
         time.sleep(0.2)
     children = subprocess.run(["pgrep", "-P", str(process.pid)], capture_output=True, text=True).stdout.split()
