@@ -11,6 +11,8 @@ import numpy as np
 from perception.calibration import CameraCalibration
 
 GRID_SIZE = 8
+# The plane of the bin rims (world z, metres), where T reads goals off the image.
+BIN_TOP_HEIGHT = 0.08
 
 
 def cell_of_pixel(uv: np.ndarray, width: int, height: int, grid_size: int = GRID_SIZE) -> tuple[int, int]:

@@ -10,9 +10,8 @@ from learned.predictors.interface import (
     GoalPredictor,
     GoalQuery,
 )
-from learned.training.train import BIN_TOP_HEIGHT
 from perception.calibration import CameraCalibration
-from perception.grid import cell_to_world, world_to_cell
+from perception.grid import BIN_TOP_HEIGHT, cell_to_world, world_to_cell
 
 
 class OraclePredictor(GoalPredictor):

@@ -8,8 +8,7 @@ import numpy as np
 from learned.predictors.interface import GoalPrediction, GoalPredictor, GoalQuery
 from perception.calibration import CameraCalibration
 from perception.color_match import color_match_goal
-
-BIN_TOP_HEIGHT = 0.08  # the plane of the bin rims, where goals are read off the image
+from perception.grid import BIN_TOP_HEIGHT
 
 
 class ColorMatchPredictor(GoalPredictor):

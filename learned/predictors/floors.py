@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from learned.predictors.interface import GoalPrediction, GoalPredictor, GoalQuery
-from learned.training.train import BIN_TOP_HEIGHT
 from perception.calibration import CameraCalibration
-from perception.grid import cell_to_world
+from perception.grid import BIN_TOP_HEIGHT, cell_to_world
 
 
 def mean_target(data: str | Path) -> np.ndarray:

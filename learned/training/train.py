@@ -15,9 +15,7 @@ from learned.training.maml import InnerLoopConfig, adapt, call, module_params
 from learned.methods.base import MetaModel, SupportLabels, outer_loss
 from learned.data.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs, check_enhancements
 from perception.calibration import CameraCalibration
-from perception.grid import cell_to_world, index_to_cell, peak_centroid
-
-BIN_TOP_HEIGHT = 0.08
+from perception.grid import BIN_TOP_HEIGHT, cell_to_world, index_to_cell, peak_centroid
 # The CL head read at its heatmap's peak centroid instead of Eq. 11's argmax cell centre
 # (peak_centroid_goal): scored beside C in every evaluation, never used to select a checkpoint.
 PEAK_HEAD = "C-peak"
