@@ -3,7 +3,9 @@ and scenes per second of a `make-demos` train run with worker processes, project
 full train split (1920 tasks x 5 scenes, a human and a robot demo each). Prints a results
 document (docs/results_schema.md).
 
-    .venv/bin/python bench/bench_demos.py --scenes 12 --resolution 128
+    .venv/bin/python bench/bench_demos.py --scenes 12 --resolution 128 [--track conjunction]
+
+Timings on a shared machine mislead: run it with nothing else busy.
 """
 
 from __future__ import annotations
@@ -22,9 +24,8 @@ from json_report import bench_document, emit
 
 from learned.config import HelpFormatter
 from stack.benchmark.generate import generate_split
-from stack.benchmark.demo_dataset import DEFAULT_SPLITS, cameras, task_appearance
+from stack.benchmark.demo_dataset import cameras, scene_for, split_spec, task_appearance
 from stack.benchmark.demos import HumanLook, render_human_demo, render_robot_demo_and_query
-from stack.benchmark.scenario_sampler import sample_scenario
 
 
 def main() -> None:
@@ -32,14 +33,13 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=12, help="scenes of the timed make-demos train run")
     parser.add_argument("--resolution", type=int, default=128, help="square image side, pixels")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="make-demos worker processes")
+    parser.add_argument("--track", default="paper", choices=("paper", "conjunction"), help="the benchmark track")
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
-    robot_camera, human_camera = cameras(args.resolution)
+    robot_camera, human_camera = cameras(args.resolution, args.track)
+    train = split_spec(args.track, "train")
     scenarios = [
-        sample_scenario(
-            10_000 + k, task=task_appearance(DEFAULT_SPLITS["train"], 0, k),
-            camera=robot_camera, extra_cameras=(human_camera,),
-        )
+        scene_for(train, 10_000 + k, task_appearance(train, 0, k), robot_camera, human_camera)
         for k in range(args.scenes)
     ]
     start = time.perf_counter()
@@ -55,13 +55,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as directory, contextlib.redirect_stdout(sys.stderr):
         start = time.perf_counter()
         generate_split("train", Path(directory) / "train.h5", tasks=tasks, scenes_per_task=2,
-                       resolution=args.resolution, workers=args.workers, chunk=2)
+                       resolution=args.resolution, workers=args.workers, chunk=2, track=args.track)
         elapsed = time.perf_counter() - start
         size = Path(f"{directory}/train.h5").stat().st_size
     scenes = tasks * 2
-    full = DEFAULT_SPLITS["train"]
+    full = train
     full_scenes = full.num_tasks * full.scenes_per_task
-    settings = {"scenes": args.scenes, "resolution": args.resolution, "workers": args.workers,
+    settings = {"track": args.track, "scenes": args.scenes, "resolution": args.resolution, "workers": args.workers,
                 "machine": {"cpus": os.cpu_count()}}
     metrics = {
         "human_demos_per_s_one_process": human_rate,

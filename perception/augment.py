@@ -1,5 +1,10 @@
 """The Test Set 2 corruptions of a demonstration (OpenCV and numpy), each driven by a seeded
-generator so that a (seed, index) pair always gives the same image."""
+generator so that a (seed, index) pair always gives the same image.
+
+The first six are the paper's families; their levels (perception.corruption_levels) are shared
+with the training-time enhancement and the colour corrector's training. The last two,
+UNSEEN_IN_TRAINING, have levels of their own defined here and nowhere else: nothing in
+training, the colour corrector or the noise reader is fitted on them."""
 
 from __future__ import annotations
 
@@ -22,7 +27,12 @@ AUGMENTATIONS = (
     "rgb_transform",
     "cropped_border",
     "background_colour",
+    "jpeg_compression",
+    "motion_blur",
 )
+UNSEEN_IN_TRAINING = ("jpeg_compression", "motion_blur")
+JPEG_QUALITY = (8, 25)
+MOTION_BLUR_LENGTH_PX = (3, 7)
 
 
 def gaussian_noise(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -62,6 +72,32 @@ def cropped_border(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     ).reshape(frames.shape)
 
 
+def jpeg_compression(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Each frame JPEG-encoded at one low quality and decoded: block artefacts, smeared colour."""
+    quality = int(rng.integers(JPEG_QUALITY[0], JPEG_QUALITY[1] + 1))
+    height, width = frames.shape[-3:-1]
+    out = []
+    for frame in frames.reshape(-1, height, width, 3):
+        ok, encoded = cv2.imencode(".jpg", np.ascontiguousarray(frame[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality])
+        out.append(cv2.imdecode(encoded, cv2.IMREAD_COLOR)[..., ::-1])
+    return np.stack(out).reshape(frames.shape)
+
+
+def motion_blur(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A camera shake: every frame smeared along one random direction by a few pixels."""
+    length = int(rng.integers(MOTION_BLUR_LENGTH_PX[0], MOTION_BLUR_LENGTH_PX[1] + 1))
+    angle = rng.uniform(0.0, 180.0)
+    kernel = np.zeros((length, length), np.float32)
+    kernel[length // 2, :] = 1.0
+    rotation = cv2.getRotationMatrix2D(((length - 1) / 2, (length - 1) / 2), angle, 1.0)
+    kernel = cv2.warpAffine(kernel, rotation, (length, length))
+    kernel /= kernel.sum()
+    height, width = frames.shape[-3:-1]
+    return np.stack(
+        [cv2.filter2D(f, -1, kernel, borderType=cv2.BORDER_REFLECT) for f in frames.reshape(-1, height, width, 3)]
+    ).reshape(frames.shape)
+
+
 _FUNCTIONS = {
     "gaussian_noise": gaussian_noise,
     "salt_and_pepper": salt_and_pepper,
@@ -69,6 +105,8 @@ _FUNCTIONS = {
     "rgb_transform": rgb_transform,
     "cropped_border": cropped_border,
     "background_colour": background_colour,
+    "jpeg_compression": jpeg_compression,
+    "motion_blur": motion_blur,
 }
 
 
@@ -82,5 +120,5 @@ def augment(frames: np.ndarray, name: str, seed: int) -> np.ndarray:
 
 
 def augmentation_of_test2_copy(index: int) -> str:
-    """The augmentation of Test Set 2 copy `index` (0-19): the six kinds in turn."""
+    """The augmentation of Test Set 2 copy `index` (0-19): the eight kinds in turn."""
     return AUGMENTATIONS[index % len(AUGMENTATIONS)]

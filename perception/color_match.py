@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from perception.calibration import CameraCalibration
+from perception.demo_change import arrival_pixel
 
 # OpenCV HSV: hue in [0, 180), saturation and value in [0, 255].
 OBJECT_HUE_CV = 25
@@ -37,10 +38,15 @@ def object_mask(hsv: np.ndarray) -> np.ndarray:
     return (hue_difference(hsv[..., 0], OBJECT_HUE_CV) <= OBJECT_HUE_TOLERANCE) & (hsv[..., 1] > 120) & (hsv[..., 2] > 120)
 
 
-def target_colour_from_demo(last_frame: np.ndarray) -> np.ndarray | None:
-    """Median HSV of the saturated pixels around the dropped object, or None if unseen."""
+def target_colour_from_demo(last_frame: np.ndarray, first_frame: np.ndarray | None = None) -> np.ndarray | None:
+    """Median HSV of the saturated pixels around the dropped object, or None if unseen. The
+    object is the known yellow block when one is in view; otherwise (an object of any colour)
+    where something saturated arrived between `first_frame` and the last."""
     hsv = _hsv(last_frame)
     centre, area = _largest_component(object_mask(hsv))
+    if centre is None and first_frame is not None:
+        centre = arrival_pixel(first_frame, last_frame)
+        area = 0.002 * hsv.shape[0] * hsv.shape[1]
     if centre is None:
         return None
     radius = max(3.0, 2.5 * np.sqrt(area / np.pi))
@@ -68,7 +74,7 @@ def locate_colour(query: np.ndarray, colour_hsv: np.ndarray, hue_tolerance: floa
 
 def color_match_goal(demo_frames: np.ndarray, query: np.ndarray, calibration: CameraCalibration, plane_z: float):
     """World goal on the bin-top plane, or None when the colour is not found."""
-    colour = target_colour_from_demo(demo_frames[-1])
+    colour = target_colour_from_demo(demo_frames[-1], demo_frames[0])
     if colour is None:
         return None
     pixel = locate_colour(query, colour)

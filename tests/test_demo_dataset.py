@@ -9,7 +9,7 @@ import pytest
 from learned.data.dataset import DatasetError, open_dataset
 from learned.training.evaluation import evaluate_offline, evaluation_pairs, spread_pairs
 from learned.predictors.registry import make_goal_predictor
-from perception.augment import augmentation_of_test2_copy
+from perception.augment import AUGMENTATIONS, augmentation_of_test2_copy
 from perception.calibration import CameraCalibration
 from perception.grid import world_to_cell
 from planner.grasp import grasp_height
@@ -79,7 +79,7 @@ def test_test2_is_test1_with_twenty_augmented_supports(test2_file, test1_file):
         pairs = evaluation_pairs(dataset)
         assert len(pairs) == 20
         augmentations = {dataset.episode(s)["augmentation"] for s, _ in pairs}
-        assert len(augmentations) == 6
+        assert len(augmentations) == len(AUGMENTATIONS)
         results = evaluate_offline(make_goal_predictor("oracle"), dataset)
         assert all(r.success for r in results)
     with open_dataset(test1_file) as plain, open_dataset(test2_file) as augmented:

@@ -62,3 +62,34 @@ def test_eval_offline_swaps_demos_and_passes_predictor_options(two_task_split, t
     assert eval_offline(["--predictor", "oracle", "--predictor-option", "bogus=1", "--data", str(two_task_split)]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "takes no option bogus" in error[0]
+
+
+def test_every_battery_predictor_runs_swapped(two_task_split):
+    from learned.reporting.battery import BATTERY
+
+    with open_dataset(two_task_split) as dataset:
+        for name in (*BATTERY, "oracle-cell"):
+            options = {"position": (0.42, 0.0, 0.08)} if name == "constant" else {}
+            results = evaluate_offline(make_goal_predictor(name, **options), dataset, swap_demos=True)
+            assert len(results) == 2 and all(r.task_id != r.query_task_id for r in results)
+
+
+def test_floor_battery_records_own_and_swapped_and_writes_its_tables(two_task_split, tmp_path, capsys):
+    import json
+
+    from learned.cli.floor_battery import MARKERS, main as floor_battery
+
+    record, page = tmp_path / "battery.jsonl", tmp_path / "page.md"
+    page.write_text("# Results\n")
+    assert floor_battery(["--data", str(two_task_split), "--train", f"paper={two_task_split}",
+                          "--predictors", "constant", "oracle", "random", "--record", str(record),
+                          "--markdown", str(page)]) == 0
+    rows = [json.loads(line) for line in record.read_text().splitlines()]
+    assert [r["predictor"] for r in rows] == ["constant", "random", "oracle"]
+    oracle = rows[-1]
+    assert oracle["own"] == oracle["swapped"] == [2, 2] and oracle["track"] == "paper"
+    assert rows[0]["own"] == rows[0]["swapped"]  # the constant reads no demo
+    text = page.read_text()
+    assert text.startswith("# Results") and MARKERS[0] in text and "| oracle | 100.0" in text
+    assert floor_battery(["--data", str(two_task_split), "--train", "colour=x.h5"]) == 2
+    assert "--train expects TRACK=TRAIN.h5" in capsys.readouterr().err

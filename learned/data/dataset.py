@@ -13,8 +13,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-SCHEMA_VERSION = 1
-SPLITS = ("train", "test1", "test2", "test3")
+SCHEMA_VERSION = 2
+# Versions this code reads: 1 (paper track only, no patterns or object fields; read as the
+# paper track with plain bins) and 2.
+READABLE_VERSIONS = (1, 2)
+SPLITS = ("train", "test1", "test2", "test3", "test4")
+TRACKS = ("paper", "conjunction")
 
 # name: (dtype kind, shape; "R" = resolution, "N" = number of bins, ints are fixed), required
 EPISODE_FIELDS = {
@@ -25,6 +29,11 @@ EPISODE_FIELDS = {
     "bins_size": ("f8", ("N", 3), True),  # outer length, width, height
     "bins_rgba": ("f8", ("N", 4), True),
     "bins_shape": ("S", ("N",), True),
+    "bins_pattern": ("S", ("N",), True),  # schema 2
+    "object_pose": ("f8", (3,), True),  # schema 2: x, y, yaw of the held object at the start
+    "object_size": ("f8", (3,), True),  # schema 2: box (x, y, z) or cylinder (diameter, -, height)
+    "object_rgba": ("f8", (4,), True),  # schema 2
+    "object_shape": ("S", (1,), True),  # schema 2: "box" or "cylinder"
     "target_centre_W": ("f8", (3,), True),  # centre of the target bin's top
     "place_W": ("f8", (3,), True),  # grasp-centre place position
     "grid_cell": ("i8", (2,), True),  # (row, column) of target_centre_W in the query image
@@ -35,6 +44,9 @@ EPISODE_FIELDS = {
 }
 EPISODE_ATTRS = ("task_id", "scene_index", "scene_seed", "target_index", "augmentation", "task_appearance")
 FILE_ATTRS = ("schema_version", "split", "resolution", "grid_size", "seed", "num_tasks", "scenes_per_task")
+# Schema 2's additions: fields a version-1 file lacks, and the file attribute `track`.
+_VERSION_2_FIELDS = ("bins_pattern", "object_pose", "object_size", "object_rgba", "object_shape")
+_VERSION_2_ATTRS = ("track",)
 
 
 class DatasetError(ValueError):
@@ -94,7 +106,8 @@ class DemoDataset:
     def __init__(self, path: Path, file: h5py.File):
         self.path = path
         self._file = file
-        self.attrs = {key: _plain(file.attrs[key]) for key in FILE_ATTRS}
+        self.attrs = {key: _plain(file.attrs[key]) for key in FILE_ATTRS + _VERSION_2_ATTRS if key in file.attrs}
+        self.attrs.setdefault("track", "paper")
         self.episode_names = sorted(file["episodes"])
 
     def __len__(self) -> int:
@@ -109,6 +122,16 @@ class DemoDataset:
         reading their frames."""
         return np.stack([self._file["episodes"][episode][name][()] for episode in self.episode_names])
 
+    def fields_of(self, index: int, names: tuple[str, ...]) -> dict:
+        """Some fields of one episode, without its frames (absent ones are left out)."""
+        group = self._file["episodes"][self.episode_names[index]]
+        values = {}
+        for name in names:
+            if name in group:
+                value = group[name][()]
+                values[name] = [v.decode() for v in value] if EPISODE_FIELDS[name][0] == "S" else value
+        return values
+
     def episode(self, index: int) -> dict:
         group = self._file["episodes"][self.episode_names[index]]
         episode = {"id": int(self.episode_names[index])}
@@ -116,6 +139,8 @@ class DemoDataset:
             if name in group:
                 value = group[name][()]
                 episode[name] = [v.decode() for v in value] if kind == "S" else value
+        if "bins_pattern" not in episode:  # a version-1 file: plain bins
+            episode["bins_pattern"] = ["plain"] * len(episode["bins_shape"])
         for name in EPISODE_ATTRS:
             value = _plain(group.attrs[name])
             episode[name] = json.loads(value) if name == "task_appearance" else value
@@ -157,8 +182,16 @@ def _validate(path: Path, file: h5py.File) -> None:
         if key not in file.attrs:
             raise DatasetError(f"{path}: missing file attribute '{key}'")
     version = int(file.attrs["schema_version"])
-    if version != SCHEMA_VERSION:
-        raise DatasetError(f"{path}: schema_version {version}, this code reads {SCHEMA_VERSION}")
+    if version not in READABLE_VERSIONS:
+        raise DatasetError(f"{path}: schema_version {version}; this code reads versions "
+                           f"{', '.join(map(str, READABLE_VERSIONS))}: regenerate the split with make-demos")
+    if version >= 2:
+        for key in _VERSION_2_ATTRS:
+            if key not in file.attrs:
+                raise DatasetError(f"{path}: missing file attribute '{key}'")
+        track = _plain(file.attrs["track"])
+        if track not in TRACKS:
+            raise DatasetError(f"{path}: file attribute 'track' is {track!r}; expected one of {', '.join(TRACKS)}")
     if "episodes" not in file or len(file["episodes"]) == 0:
         raise DatasetError(f"{path}: field 'episodes' is missing or empty")
     resolution = int(file.attrs["resolution"])
@@ -175,7 +208,7 @@ def _validate(path: Path, file: h5py.File) -> None:
         for field, (kind, shape, required) in EPISODE_FIELDS.items():
             where = f"{path}: episode {name} field '{field}'"
             if field not in group:
-                if required:
+                if required and (version >= 2 or field not in _VERSION_2_FIELDS):
                     raise DatasetError(f"{where} is missing")
                 continue
             dataset = group[field]

@@ -159,7 +159,8 @@ def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: i
     median-filtered first frame by more than 4 noise sigmas: noise alone seldom moves a pixel
     that far, and the object is not in the first frame, so the filter loses nothing of it. The
     test that the colour was not there before reads the median-filtered first frame too, so a
-    lone noisy pixel of the object's hue cannot veto the cell.
+    lone noisy pixel of the object's hue cannot veto the cell. When no object of `hue` is in
+    view, the cell where any saturated object arrived.
     3 x H x W -> H/p x W/p."""
 
     def of_hue(image):
@@ -174,4 +175,29 @@ def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: i
     if noise_sigma > CLEAN_DEMO_NOISE:
         before = median_filter(first)
         arrived = arrived * ((last - before).norm(dim=0) > 4.0 * noise_sigma).to(last.dtype)
-    return pooled(arrived) * (1 - pooled(of_hue(before)))
+    cells = pooled(arrived) * (1 - pooled(of_hue(before)))
+    return torch.where(cells.max() > 0, cells, arrival_cells(first, last, pool))
+
+
+# What counts as an arrival (as perception.demo_change reads it, in 0-1 units).
+_ARRIVAL_CHANGE, _ARRIVAL_SATURATION, _ARRIVAL_VALUE = 40 / 255, 90 / 255, 60 / 255
+
+
+def arrival_cells(first: torch.Tensor, last: torch.Tensor, pool: int) -> torch.Tensor:
+    """For an object of unknown colour: the one cell (pooled by `pool`) where a saturated object
+    arrived between the frames, taken in the lowest row of cells that holds arrivals (the
+    object ends on the table; the demonstrator's arm reaches in from the top of the view), or
+    no cell. Written without data-dependent branches, so it runs under torch.func transforms.
+    3 x H x W -> H/p x W/p."""
+    _, saturation, value = hue_saturation_value(last)
+    changed = (last - first).abs().amax(dim=0) > _ARRIVAL_CHANGE
+    mask = (changed & (saturation > _ARRIVAL_SATURATION) & (value > _ARRIVAL_VALUE)).to(last.dtype)
+    counts = nn.functional.avg_pool2d(mask[None, None], pool)[0, 0] * pool * pool
+    enough = counts >= 2
+    rows = torch.arange(counts.shape[0], device=counts.device)
+    lowest = torch.where(enough.any(dim=1), rows, -1).max()
+    row = torch.index_select(counts * enough, 0, lowest.clamp(min=0)[None])[0]
+    column = row.argmax()
+    columns = torch.arange(counts.shape[1], device=counts.device)
+    hit = (rows[:, None] == lowest) & (columns[None, :] == column) & enough.any()
+    return hit.to(last.dtype)

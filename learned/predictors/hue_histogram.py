@@ -1,5 +1,6 @@
 """A baseline that learns nothing: MLMA-DAML++'s colour pathway with fixed weights. It reads
-the hue histogram of the demo's first frame where the object appeared, and scores each query
+the hue histogram of the demo's first frame where the object appeared (the known yellow
+block, or, when none is in view, where a saturated object arrived), and scores each query
 location by the overlap of its hue histogram with it. It measures how much of the learned
 model's success its colour encoding and attention prior give without any training."""
 

@@ -42,6 +42,9 @@ _FIXED: dict[str, PredictorSpec] = {
                                    "MLMA-DAML++'s colour pathway with nothing learned"),
     "color-match": PredictorSpec("learned.predictors.color_match:ColorMatchPredictor",
                                  "OpenCV colour matching of the demo's target colour, nothing learned"),
+    "shape-pattern": PredictorSpec("learned.predictors.shape_pattern:ShapePatternPredictor",
+                                   "OpenCV outline (Hu moments) and floor-pattern matching of the demo's target bin, "
+                                   "no colour, nothing learned"),
 }
 _META = "learned.predictors.meta_predictor:predictor_class"
 

@@ -12,7 +12,7 @@ from learned.data.dataset import DemoDataset
 from learned.predictors.interface import Demonstration, GoalPredictor, GoalQuery
 
 SUCCESS_RADIUS = 0.08
-SUPPORT_DOMAIN = {"train": "human", "test1": "human", "test2": "human", "test3": "robot"}
+SUPPORT_DOMAIN = {"train": "human", "test1": "human", "test2": "human", "test3": "robot", "test4": "human"}
 
 
 @dataclasses.dataclass

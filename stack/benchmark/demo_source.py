@@ -23,7 +23,7 @@ from stack.benchmark.demos import (
 )
 from stack.sim.scenario import Scenario
 from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
-from stack.benchmark.tasks import Appearance
+from stack.benchmark.tasks import Appearance, is_held_out_hue
 
 DEMO_SEED_OFFSET = 7_919_000
 
@@ -46,7 +46,9 @@ def demonstration_for(scenario: Scenario, domain: str, noise: str | None = None,
     for attempt in range(attempts):
         seed = DEMO_SEED_OFFSET + 1000 * scenario.seed + attempt
         try:
-            scene = sample_scenario(seed, task=task_of(scenario), camera=camera, extra_cameras=(human_camera,))
+            task = task_of(scenario)
+            scene = sample_scenario(seed, task=task, camera=camera, extra_cameras=(human_camera,),
+                                    held_out=is_held_out_hue(task.hue))
             if domain == "human":
                 frames = render_human_demo(scene, HumanLook.sample(np.random.default_rng(seed)), human_camera)
                 demo_camera = human_camera

@@ -22,19 +22,20 @@ import numpy as np
 
 from learned.data.dataset import SCHEMA_VERSION, merge_files, open_dataset, write_episodes
 from perception.grid import GRID_SIZE
-from stack.benchmark.demo_dataset import DEFAULT_SPLITS, jobs_for, render_job
+from stack.benchmark.demo_dataset import jobs_for, render_job, split_spec
 from stack.benchmark.tasks import hue_distance
 
 MANIFEST = "manifest.json"
 
 
 def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_per_task: int | None = None,
-                   resolution: int = 128, seed: int = 0, workers: int = 1, chunk: int = 8) -> Path:
-    """Renders a split into `out` (HDF5), resumably; returns `out`. An `out` already complete
-    with the same settings is left as it is."""
+                   resolution: int = 128, seed: int = 0, workers: int = 1, chunk: int = 8,
+                   track: str = "paper") -> Path:
+    """Renders a split of a track into `out` (HDF5), resumably; returns `out`. An `out`
+    already complete with the same settings is left as it is."""
     from tqdm import tqdm
 
-    split = DEFAULT_SPLITS[split_name]
+    split = split_spec(track, split_name)
     split = dataclasses.replace(
         split,
         num_tasks=split.num_tasks if tasks is None else tasks,
@@ -56,6 +57,7 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
         raise ValueError(f"--out {out} is a directory; name the .h5 file to write")
     file_attrs = {
         "schema_version": SCHEMA_VERSION,
+        "track": split.track,
         "split": split.name,
         "resolution": resolution,
         "grid_size": GRID_SIZE,
@@ -83,7 +85,7 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
     done_scenes = len(jobs) - sum(len(chunk) for chunk, _, _ in todo)
     if done_scenes:
         print(f"resuming: {done_scenes} of {len(jobs)} scenes already on disk")
-    with tqdm(total=len(jobs), initial=done_scenes, desc=f"{split.name} scenes", unit="scene") as progress:
+    with tqdm(total=len(jobs), initial=done_scenes, desc=f"{split.track} {split.name} scenes", unit="scene") as progress:
         if workers > 1 and len(todo) > 1:
             render_in_workers(todo, workers, progress.update)
         else:
@@ -155,6 +157,7 @@ def summarize_split(dataset) -> dict:
     and count once)."""
     domains = collections.Counter()
     shapes = collections.Counter()
+    patterns = collections.Counter()
     hues = []
     augmentations = collections.Counter()
     tasks = set()
@@ -167,6 +170,7 @@ def summarize_split(dataset) -> dict:
                 domains[domain] += 1
         appearance = episode["task_appearance"]
         shapes[appearance["shape"]] += 1
+        patterns[appearance.get("pattern", "plain")] += 1
         hues.append(appearance["hue"])
         if episode["augmentation"]:
             augmentations[episode["augmentation"]] += 1
@@ -181,6 +185,7 @@ def summarize_split(dataset) -> dict:
         "tasks": len(tasks),
         "demos_by_domain": dict(domains),
         "target_shapes": dict(shapes),
+        "target_patterns": dict(patterns),
         "target_hue_histogram_12_bins": histogram.tolist(),
         "augmentations": dict(augmentations),
         "scenes": len(margins),

@@ -20,7 +20,7 @@ from stack.sim.scenario import (
     object_footprint,
     polygons_overlap,
 )
-from stack.benchmark.tasks import OBJECT_RGBA, Appearance, distractor_rgba, sample_task, scene_bin_appearances
+from stack.benchmark.tasks import Appearance, NoFreeHue, distractor_rgba, object_rgba, sample_task, scene_bin_appearances
 
 # Radial band (from the UR5's base axis) in which the arm reaches top-down over a bin's rim
 # with the object in hand, and the bearing band in front of the robot. The band is kept
@@ -59,7 +59,9 @@ def sample_scenario(
 ) -> Scenario:
     """A scene for `task` (drawn from the seed if None: from the held-out hue bands of the
     test splits if `held_out`, else from the training distribution), with every bin in view
-    of `camera` (the default robot camera if None) and `extra_cameras`."""
+    of `camera` (the default robot camera if None) and `extra_cameras`. With `held_out` every
+    bin's hue lies in the held-out bands; without, every bin's and distractor's hue keeps out
+    of them by the margin."""
     rng = np.random.default_rng(seed)
     num_bins = int(rng.integers(3, 6)) if num_bins is None else num_bins
     num_distractors = int(rng.integers(6, 11)) if num_distractors is None else num_distractors
@@ -69,7 +71,7 @@ def sample_scenario(
             return _sample_layout(
                 rng, seed, num_bins, num_distractors, task, camera or CameraSpec(), extra_cameras, held_out
             )
-        except SamplingError:
+        except (SamplingError, NoFreeHue):
             continue
     raise SamplingError(f"seed {seed}: found no layout for {num_bins} bins and {num_distractors} distractors")
 
@@ -79,7 +81,7 @@ def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cam
     scenario = Scenario(seed=seed, camera=camera)
     views = [(camera_intrinsics(c), camera_pose(c)) for c in (camera, *extra_cameras)]
     task = task or sample_task(rng, held_out=held_out)
-    appearances, scenario.target_bin = scene_bin_appearances(rng, task, num_bins)
+    appearances, scenario.target_bin = scene_bin_appearances(rng, task, num_bins, held_out)
     footprints: list[np.ndarray] = []
     for index, appearance in enumerate(appearances):
         length, width = BIN_SIZES[appearance.shape]
@@ -100,8 +102,9 @@ def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cam
                 break
         else:
             raise SamplingError(f"seed {seed}: no room for bin {index}")
+    shape, size = sample_object_shape(rng)
     scenario.object = _place_loose(
-        rng, footprints, "object", "box", [0.045, 0.045, 0.06], OBJECT_RGBA,
+        rng, footprints, "object", shape, size, object_rgba(rng, [a.hue for a in appearances], held_out),
         OBJECT_RADIUS, OBJECT_CLEARANCE,
     )
     for index in range(num_loose):
@@ -110,10 +113,18 @@ def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cam
         size = [side, float(rng.uniform(0.03, 0.06)) if shape == "box" else side,
                 float(rng.uniform(0.03, 0.07))]
         scenario.distractors.append(
-            _place_loose(rng, footprints, f"distractor{index}", shape, size, distractor_rgba(rng),
+            _place_loose(rng, footprints, f"distractor{index}", shape, size, distractor_rgba(rng, held_out),
                          (0.25, 0.75), ITEM_CLEARANCE)
         )
     return scenario
+
+
+def sample_object_shape(rng: np.random.Generator) -> tuple[str, list[float]]:
+    """The held object's shape and size for one scene: a box or a cylinder, 4-5 cm across and
+    5-7 cm tall (a size the gripper's 10 cm opening takes)."""
+    shape = "box" if rng.uniform() < 0.5 else "cylinder"
+    side = float(rng.uniform(0.04, 0.05))
+    return shape, [side, float(rng.uniform(0.04, 0.05)) if shape == "box" else side, float(rng.uniform(0.05, 0.07))]
 
 
 def _sample_in_band(rng, radius_band) -> tuple[float, float]:

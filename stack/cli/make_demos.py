@@ -16,7 +16,10 @@ from learned.data.dataset import DatasetError, open_dataset
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="make-demos", description=__doc__, formatter_class=HelpFormatter)
     split = parser.add_argument_group("generate a split", "with --split and --out; rerun the same command to resume")
-    split.add_argument("--split", choices=("train", "test1", "test2", "test3"), help="which split of the benchmark")
+    split.add_argument("--track", default="paper",
+                       help="the benchmark track: paper (the paper's protocol: colour and shape, 3-5 bins) or "
+                            "conjunction (colour x shape x pattern, 8 bins; splits train and test1-4)")
+    split.add_argument("--split", help="which split of the track: train, test1, test2, test3 (test4 on the conjunction track)")
     split.add_argument("--out", type=Path, help="the split's HDF5 file (its parts are kept beside it until done)")
     split.add_argument("--tasks", type=int, help="number of tasks (default: the paper's size of the split)")
     split.add_argument("--scenes-per-task", type=int, help="scenes of each task (default: 5 for train, 2 for tests)")
@@ -28,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     inspect_group.add_argument("--inspect", type=Path, metavar="FILE.h5", help="summarise a split and draw a contact sheet")
     inspect_group.add_argument("--sheet", type=Path, help="contact sheet path (default: FILE_sheet.png beside FILE.h5)")
     inspect_group.add_argument("--rows", type=int, default=6, help="episodes on the contact sheet")
+    inspect_group.add_argument("--against", type=Path, metavar="OTHER.h5",
+                               help="also report the smallest hue distance between any bin of FILE.h5 and any bin of OTHER.h5")
     inspect_group.add_argument("--json", action="store_true", help="print the summary as JSON")
     return parser
 
@@ -63,16 +68,21 @@ def generate(args) -> int:
     from stack.benchmark.generate import generate_split
 
     generate_split(args.split, args.out, args.tasks, args.scenes_per_task, args.resolution, args.seed,
-                   args.workers, args.chunk)
+                   args.workers, args.chunk, track=args.track)
     return 0
 
 
 def inspect(args, argv=None) -> int:
     from stack.benchmark.contact_sheet import draw_contact_sheet
     from stack.benchmark.generate import summarize_split
+    from stack.benchmark.inspection import hue_separation, targetness_check
 
     with open_dataset(args.inspect) as dataset:
         summary = summarize_split(dataset)
+        summary["targetness_check"] = targetness_check(dataset)
+        if args.against:
+            with open_dataset(args.against) as other:
+                summary["hue_separation_from"] = {"file": str(args.against), "min_hue_distance": hue_separation(dataset, other)}
         sheet = args.sheet or args.inspect.with_name(args.inspect.stem + "_sheet.png")
         draw_contact_sheet(dataset, sheet, args.rows)
     summary["contact_sheet"] = str(sheet)
@@ -84,8 +94,12 @@ def inspect(args, argv=None) -> int:
                                     "sheet": str(sheet), "rows": args.rows}, [], solved, summary)
         print(json.dumps(document, indent=2))
     else:
+        check = summary.pop("targetness_check")
         for key, value in summary.items():
             print(f"{key}: {value}")
+        print(f"targetness check (scenes without demos): best reader {check['best_reader']} picks the target in "
+              f"{check['best_accuracy']:.1%} of {check['scenes_scored']} scenes; chance {check['chance']:.1%}; "
+              f"structure reader {check['structure_reader_accuracy']:.1%}")
     return 0
 
 

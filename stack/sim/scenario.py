@@ -22,8 +22,14 @@ from perception.camera_model import REALSENSE_D435_SQUARE
 UR5_HOME_POSITIONS = [0.0, -2.0, 1.9, -1.47, -1.5708, 0.0]
 LOOSE_OBJECT_SHAPES = ("box", "cylinder")
 
-# The bin shapes the scene builder knows (stack/sim/scene.py).
-BIN_SHAPES = ("rectangular", "square", "round", "striped")
+# The bin shapes the scene builder knows (stack/sim/scene.py). "striped" is the paper track's
+# rectangular bin with two white bands round its walls; the polygonal shapes are regular
+# polygons whose `length` (= `width`) is the distance across flats.
+BIN_SHAPES = ("rectangular", "square", "round", "striped", "hexagonal", "triangular")
+POLYGON_SIDES = {"round": 16, "hexagonal": 6, "triangular": 3}
+# Surface patterns drawn in white on a bin's floor (visual only): the conjunction track's
+# third attribute. "plain" draws nothing.
+BIN_PATTERNS = ("plain", "stripes", "checks", "dots", "cross")
 
 
 class ScenarioError(ValueError):
@@ -44,6 +50,7 @@ class BinSpec:
     wall_thickness: float = 0.008
     rgba: typing.List[float] = dataclasses.field(default_factory=lambda: [0.8, 0.2, 0.2, 1.0])
     shape: str = "rectangular"
+    pattern: str = "plain"
 
 
 @dataclasses.dataclass
@@ -190,11 +197,13 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
                 fail(f"field '{field}.{name}' must be positive")
         if 2 * bin_spec.wall_thickness >= min(bin_spec.length, bin_spec.width):
             fail(f"field '{field}.wall_thickness' leaves no inside")
-        if bin_spec.shape == "round" and bin_spec.length != bin_spec.width:
-            fail(f"field '{field}.width' of a round bin must equal its length (the diameter)")
+        if bin_spec.shape in POLYGON_SIDES and bin_spec.length != bin_spec.width:
+            fail(f"field '{field}.width' of a {bin_spec.shape} bin must equal its length (across flats)")
         check_rgba(f"{field}.rgba", bin_spec.rgba)
         if bin_spec.shape not in BIN_SHAPES:
             fail(f"field '{field}.shape' must be one of {BIN_SHAPES}, got '{bin_spec.shape}'")
+        if bin_spec.pattern not in BIN_PATTERNS:
+            fail(f"field '{field}.pattern' must be one of {BIN_PATTERNS}, got '{bin_spec.pattern}'")
     loose = [("object", scenario.object)] + [
         (f"distractors[{i}]", spec) for i, spec in enumerate(scenario.distractors)
     ]
@@ -233,10 +242,36 @@ def rectangle_corners(x: float, y: float, yaw: float, length: float, width: floa
     return half @ np.array([[c, s], [-s, c]]) + [x, y]
 
 
+def polygon_corners_B(sides: int, across_flats: float) -> np.ndarray:
+    """Corners (sides x 2), in the bin frame, of a regular polygon with a flat facing +x
+    (the walls of stack/sim/scene.py's polygonal bins stand on its edges)."""
+    radius = across_flats / 2 / math.cos(math.pi / sides)
+    angles = math.pi / sides + 2 * math.pi * np.arange(sides) / sides
+    return radius * np.column_stack([np.cos(angles), np.sin(angles)])
+
+
 def bin_footprint(bin_spec: BinSpec, margin: float = 0.0) -> np.ndarray:
-    return rectangle_corners(
-        bin_spec.x, bin_spec.y, bin_spec.yaw, bin_spec.length + 2 * margin, bin_spec.width + 2 * margin
-    )
+    """The bin's outline on the table (corners, world frame), grown by `margin`. A round bin
+    takes its bounding square; hexagonal and triangular bins their polygon."""
+    sides = POLYGON_SIDES.get(bin_spec.shape)
+    if sides is None or bin_spec.shape == "round":
+        return rectangle_corners(
+            bin_spec.x, bin_spec.y, bin_spec.yaw, bin_spec.length + 2 * margin, bin_spec.width + 2 * margin
+        )
+    corners = polygon_corners_B(sides, bin_spec.length + 2 * margin)
+    c, s = math.cos(bin_spec.yaw), math.sin(bin_spec.yaw)
+    return corners @ np.array([[c, s], [-s, c]]) + [bin_spec.x, bin_spec.y]
+
+
+def point_within_bin_walls_B(p_B: np.ndarray, bin_spec: BinSpec) -> bool:
+    """Whether the point (bin frame, x and y) lies inside the bin's walls."""
+    t = bin_spec.wall_thickness
+    sides = POLYGON_SIDES.get(bin_spec.shape)
+    if sides is None:
+        return abs(p_B[0]) < bin_spec.length / 2 - t and abs(p_B[1]) < bin_spec.width / 2 - t
+    apothem = bin_spec.length / 2 - t
+    angles = 2 * math.pi * np.arange(sides) / sides  # the outward normals of the walls
+    return bool(np.all(np.cos(angles) * p_B[0] + np.sin(angles) * p_B[1] < apothem))
 
 
 def object_footprint(spec: LooseObjectSpec, margin: float = 0.0) -> np.ndarray:

@@ -16,6 +16,7 @@ from pydrake.geometry import (
     AddRigidHydroelasticProperties,
     Box,
     CollisionFilterDeclaration,
+    Convex,
     Cylinder,
     GeometrySet,
     ProximityProperties,
@@ -24,7 +25,7 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, SpatialInertia, UnitInertia
 
-from stack.sim.scenario import BinSpec, LooseObjectSpec, Scenario
+from stack.sim.scenario import POLYGON_SIDES, BinSpec, LooseObjectSpec, Scenario, polygon_corners_B
 from stack.sim.ur5_description import ur5_urdf_path
 
 GRIPPER_SDF = Path(__file__).resolve().parents[1] / "models" / "wsg50_gripper.sdf"
@@ -33,6 +34,8 @@ GRIPPER_OPEN_HALF_GAP = 0.05
 TABLE_THICKNESS = 0.05
 # Where the table's far edge sits relative to the robot base (robot stands at the near edge).
 TABLE_NEAR_EDGE_X = -0.25
+PATTERN_RGBA = [0.96, 0.96, 0.96, 1.0]
+PATTERN_THICKNESS = 0.002
 _FRICTION = CoulombFriction(static_friction=1.0, dynamic_friction=1.0)
 # The package's collision meshes act as convex hulls, which overlap or nearly touch at
 # ordinary poses where the real, rounded links are clear: the wrist links among themselves,
@@ -108,21 +111,28 @@ def add_table(plant: MultibodyPlant, scenario: Scenario) -> None:
 
 
 def add_bin(plant: MultibodyPlant, bin_spec: BinSpec, name: str) -> None:
-    """An open-top bin welded to the world: a floor and walls (16 panels when round); a
-    striped bin wears two white bands around its walls."""
+    """An open-top bin welded to the world: a floor and walls (one panel per edge of a
+    polygonal bin, 16 when round); a striped bin wears two white bands around its walls, and
+    a patterned bin its pattern in white on the floor."""
     X_WB = bin_pose(bin_spec)
     t, height = bin_spec.wall_thickness, bin_spec.height
     panels = []  # (name, X_BP, size)
-    if bin_spec.shape == "round":
-        radius = bin_spec.length / 2
-        panels.append(("floor", RigidTransform([0.0, 0.0, t / 2]), Cylinder(radius, t)))
-        count = 16
-        chord = 2 * radius * math.tan(math.pi / count) + t
-        for k in range(count):
-            angle = 2 * math.pi * k / count
+    sides = POLYGON_SIDES.get(bin_spec.shape)
+    if sides is not None:
+        apothem = bin_spec.length / 2
+        if bin_spec.shape == "round":
+            floor = Cylinder(apothem, t)
+        else:
+            corners = polygon_corners_B(sides, bin_spec.length)
+            points = np.vstack([np.hstack([corners, np.full((sides, 1), z)]) for z in (-t / 2, t / 2)])
+            floor = Convex(points.T, f"{name}_floor")
+        panels.append(("floor", RigidTransform([0.0, 0.0, t / 2]), floor))
+        chord = 2 * apothem * math.tan(math.pi / sides) + t
+        for k in range(sides):
+            angle = 2 * math.pi * k / sides
             X_BP = RigidTransform(
                 RotationMatrix.MakeZRotation(angle),
-                [(radius - t / 2) * math.cos(angle), (radius - t / 2) * math.sin(angle), height / 2],
+                [(apothem - t / 2) * math.cos(angle), (apothem - t / 2) * math.sin(angle), height / 2],
             )
             panels.append((f"wall_{k}", X_BP, Box(t, chord, height)))
     else:
@@ -142,6 +152,54 @@ def add_bin(plant: MultibodyPlant, bin_spec: BinSpec, name: str) -> None:
         )
     if bin_spec.shape == "striped":
         _add_stripes(plant, bin_spec, name, X_WB)
+    for k, (X_BE, shape) in enumerate(floor_pattern_elements(bin_spec)):
+        plant.RegisterVisualGeometry(
+            plant.world_body(), X_WB @ X_BE, shape, f"{name}/pattern_{k}", PATTERN_RGBA
+        )
+
+
+def floor_pattern_panel(bin_spec: BinSpec) -> tuple[float, float]:
+    """(length, width) of the rectangle, centred on the floor, that a pattern fills: the
+    floor's inside for a rectangular bin, the square inscribed in the inside's circle for a
+    polygonal one."""
+    t = bin_spec.wall_thickness
+    sides = POLYGON_SIDES.get(bin_spec.shape)
+    if sides is None:
+        return bin_spec.length - 2 * t, bin_spec.width - 2 * t
+    side = math.sqrt(2.0) * (bin_spec.length / 2 - t)
+    return side, side
+
+
+def floor_pattern_elements(bin_spec: BinSpec) -> list[tuple[RigidTransform, object]]:
+    """The pattern's thin white pieces (pose in the bin frame, shape), laid on the floor. The
+    patterns are coarse (a few pieces across a bin) so that they read at 64 px."""
+    if bin_spec.pattern == "plain":
+        return []
+    length, width = floor_pattern_panel(bin_spec)
+    z = bin_spec.wall_thickness + PATTERN_THICKNESS / 2
+    elements = []
+    if bin_spec.pattern == "stripes":  # three bands across the bin
+        band = length / 6
+        for k in (-1, 0, 1):
+            elements.append((RigidTransform([k * 2 * band, 0.0, z]), Box(band, width, PATTERN_THICKNESS)))
+    elif bin_spec.pattern == "checks":  # a 3 x 3 checkerboard with white corners and centre
+        cell_x, cell_y = length / 3, width / 3
+        for i in (-1, 0, 1):
+            for j in (-1, 0, 1):
+                if (i + j) % 2 == 0:
+                    elements.append((RigidTransform([i * cell_x, j * cell_y, z]), Box(cell_x, cell_y, PATTERN_THICKNESS)))
+    elif bin_spec.pattern == "dots":  # a 2 x 2 grid of discs
+        radius = 0.19 * min(length, width)
+        for i in (-1, 1):
+            for j in (-1, 1):
+                elements.append((RigidTransform([i * length / 4, j * width / 4, z]), Cylinder(radius, PATTERN_THICKNESS)))
+    elif bin_spec.pattern == "cross":  # a plus sign
+        bar = min(length, width) / 4
+        elements.append((RigidTransform([0.0, 0.0, z]), Box(length, bar, PATTERN_THICKNESS)))
+        elements.append((RigidTransform([0.0, 0.0, z + PATTERN_THICKNESS]), Box(bar, width, PATTERN_THICKNESS)))
+    else:
+        raise ValueError(f"unknown bin pattern '{bin_spec.pattern}'")
+    return elements
 
 
 def _add_stripes(plant: MultibodyPlant, bin_spec: BinSpec, name: str, X_WB: RigidTransform) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from stack.sim.scenario import BinSpec, Scenario
+from stack.sim.scenario import BinSpec, Scenario, point_within_bin_walls_B
 from stack.sim.scene import bin_pose
 
 RESTING_SPEED = 0.05  # m/s
@@ -14,11 +14,7 @@ RESTING_SPEED = 0.05  # m/s
 def point_inside_bin(p_W: np.ndarray, bin_spec: BinSpec) -> bool:
     p_B = bin_pose(bin_spec).inverse() @ np.asarray(p_W, dtype=float)
     t = bin_spec.wall_thickness
-    if bin_spec.shape == "round":
-        within_walls = np.hypot(p_B[0], p_B[1]) < bin_spec.length / 2 - t
-    else:
-        within_walls = abs(p_B[0]) < bin_spec.length / 2 - t and abs(p_B[1]) < bin_spec.width / 2 - t
-    return bool(within_walls and t * 0.5 < p_B[2] < bin_spec.height)
+    return bool(point_within_bin_walls_B(p_B, bin_spec) and t * 0.5 < p_B[2] < bin_spec.height)
 
 
 def judge_placement(scenario: Scenario, p_WO: np.ndarray, speed: float) -> tuple[bool, str | None]:
