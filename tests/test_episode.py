@@ -9,7 +9,7 @@ from learned.predictors.registry import make_goal_predictor
 from learned.reporting.intervals import wilson_interval
 from stack.cli.pick_to_bin import main
 from stack.sim.episode import run_episode
-from stack.sim.meshcat_view import GOAL_PATH, PLAN_PATH
+from stack.sim.meshcat_view import EXECUTED_PATH, GOAL_PATH, PERCEPTION_PATH, PLAN_PATH
 from stack.sim.scenario import scenario_to_yaml_text
 from stack.sim.success import judge_placement
 
@@ -32,6 +32,9 @@ def test_full_seeded_episode_succeeds_with_the_oracle(scenario_seed0):
     for segment in ("approach", "transfer", "retreat"):
         assert meshcat.HasPath(f"/drake/{PLAN_PATH}/{segment}")
     assert meshcat.HasPath(f"/drake/{GOAL_PATH}/predicted")
+    assert meshcat.HasPath(f"/drake/{GOAL_PATH}/true_target")
+    assert meshcat.HasPath(f"/drake/{EXECUTED_PATH}/grasp_centre")
+    assert meshcat.HasPath(f"/drake/{PERCEPTION_PATH}/robot_camera")
     html = meshcat.StaticHtml()
     assert "<html" in html.lower() and len(html) > 100_000  # the scene and its animation
 
@@ -82,6 +85,10 @@ def test_cli_writes_json_and_a_summary(tmp_path, capsys):
         assert key in episode
     assert episode["success"] is True and payload["summary"]["overall"]["successes"] == 1
     assert html.read_text().lower().startswith("<!doctype html") or "<html" in html.read_text()[:500].lower()
+    shown = tmp_path / "run_shown.png"
+    assert shown.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert episode["files"] == {"html": str(html), "shown_frames": str(shown)}
+    assert f"recording: {html}" in printed and f"what the robot was shown: {shown}" in printed
     assert payload["command"].startswith("pick-to-bin --predictor oracle") and payload["settings"]["appearances"] == "held-out"
 
     from stack.cli.closed_loop_table import main as closed_loop_table
@@ -164,14 +171,3 @@ def test_cli_plots_joint_trajectories_with_limits(tmp_path):
     plot = tmp_path / "joints.png"
     assert main(["--predictor", "oracle", "--episodes", "1", "--seed", "1", "--no-meshcat", "--plot", str(plot)]) == 0
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and plot.stat().st_size > 20_000
-
-
-def test_heatmap_is_drawn_as_quads_over_the_table(scenario_seed0):
-    from stack.sim.camera import camera_calibration
-    from stack.sim.meshcat_view import HEATMAP_PATH, draw_heatmap
-
-    meshcat = Meshcat(MeshcatParams(host="localhost"))
-    heatmap = np.zeros((8, 8))
-    heatmap[2, 5] = 1.0
-    draw_heatmap(meshcat, heatmap, camera_calibration(scenario_seed0.camera))
-    assert meshcat.HasPath(f"/drake/{HEATMAP_PATH}")

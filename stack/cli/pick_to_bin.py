@@ -16,10 +16,16 @@ from learned.reporting.results import OVERALL, command_line, write_document
 from stack.reporting.episodes import episodes_document
 from perception.augment import AUGMENTATIONS
 from stack.benchmark.demo_source import demonstration_for, demonstration_from_file
+from stack.reporting.shown_frames import shown_frames_path
 from stack.sim.episode import EpisodeResult, run_episode
+from stack.sim.meshcat_view import LAYERS, set_layer_visible
 from stack.sim.scenario import CameraSpec, Scenario, ScenarioError, load_scenario
 from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
 from stack.sim.station import DEFAULT_TIME_STEP
+
+# Meshcat's view: from the robot's right, over the bins' side of the table.
+MESHCAT_CAMERA_EYE = [1.15, -0.8, 0.8]
+MESHCAT_CAMERA_TARGET = [0.35, -0.05, 0.05]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,8 +57,12 @@ def build_parser() -> argparse.ArgumentParser:
     output = parser.add_argument_group("output", "nothing is written unless asked for")
     output.add_argument("--json", type=Path, help="write per-episode results and a summary here (default: none)")
     output.add_argument("--html", type=Path,
-                        help="save Meshcat's recording as one HTML file, PATH_seed<k>.html for several episodes "
-                             "(default: none)")
+                        help="save Meshcat's recording as one HTML file, PATH_seed<k>.html for several episodes, "
+                             "and beside it what the robot was shown (the demo's frames, the query frame, the "
+                             "heatmap) as <stem>_shown.png (default: none)")
+    output.add_argument("--hide-layer", action="append", choices=LAYERS, default=[], metavar="LAYER",
+                        help=f"start the recording with this layer switched off (its scene-tree checkbox "
+                             f"unticked), repeatable; one of {', '.join(LAYERS)} (default: all shown)")
     output.add_argument("--plot", type=Path,
                         help="PNG of joint positions and velocities with their limits, per episode as --html "
                              "(default: none)")
@@ -98,6 +108,8 @@ def main(argv=None) -> int:
         if not 0.0005 <= args.time_step <= 0.01:
             raise ValueError("--time-step must lie in [0.0005, 0.01] s")
         check_outputs(args)
+        if args.hide_layer and args.no_meshcat and not args.html:
+            raise ValueError("--hide-layer needs Meshcat: give --html, or leave out --no-meshcat")
         predictor = predictor_from_args(args)
         fixed_scenario = load_scenario(args.scenario) if args.scenario else None
         stored_demo, stored_task = None, None
@@ -110,7 +122,7 @@ def main(argv=None) -> int:
             from pydrake.geometry import Meshcat, MeshcatParams
 
             meshcat = Meshcat(MeshcatParams(host="localhost"))
-            meshcat.SetCameraPose([1.5, -1.1, 1.1], [0.4, 0.0, 0.1])
+            meshcat.SetCameraPose(MESHCAT_CAMERA_EYE, MESHCAT_CAMERA_TARGET)
             if not args.no_meshcat:
                 print(f"Meshcat: {meshcat.web_url()}", flush=True)
         results = []
@@ -124,13 +136,20 @@ def main(argv=None) -> int:
                 if predictor.needs_demonstration and demonstration is None:
                     demonstration = demonstration_for(scenario, args.demo_domain or "human", args.noise)
                 plot = html_path_for(args.plot, scenario.seed, args.episodes) if args.plot else None
+                html = html_path_for(args.html, scenario.seed, args.episodes) if args.html else None
                 result = run_episode(
-                    scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot
+                    scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot,
+                    frames_path=shown_frames_path(html) if html else None,
                 )
                 results.append(result)
                 print(format_result(index, args.episodes, result), flush=True)
-                if args.html:
-                    html_path_for(args.html, scenario.seed, args.episodes).write_text(meshcat.StaticHtml())
+                for layer in args.hide_layer:
+                    set_layer_visible(meshcat, layer, False)
+                if html:
+                    html.write_text(meshcat.StaticHtml())
+                    result.files["html"] = str(html)
+                    print(f"  recording: {html}\n  what the robot was shown: {result.files['shown_frames']}",
+                          flush=True)
         except KeyboardInterrupt:
             # The finished episodes still get their summary and --json; the exit code says so.
             print(f"pick-to-bin: interrupted after {len(results)} of {args.episodes} episodes", file=sys.stderr)
