@@ -13,6 +13,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from stack.sim.meshcat_view import heatmap_cell_rgba, heatmap_cells  # noqa: E402
+
 
 def shown_frames_path(html: Path) -> Path:
     """Where the strip of a recording saved as `html` goes: beside it, F.html -> F_shown.png."""
@@ -37,7 +39,8 @@ def save_shown_frames(
             panels.append((frame, f"demo ({demonstration.domain}) {k + 1}/{count}"))
     panels.append((query_rgb, "query (robot camera)"))
     overlay = heatmap is not None and np.any(heatmap)
-    panels.append((query_rgb, "prediction" + (": heatmap, goal" if overlay else ": goal")))
+    marks = "x goal" + (", o true target" if target_uv is not None else "")
+    panels.append((query_rgb, ("heatmap, " if overlay else "") + marks))
     figure, axes = plt.subplots(1, len(panels), figsize=(2.4 * len(panels), 2.8))
     for axis, (image, label) in zip(np.atleast_1d(axes), panels):
         axis.imshow(image, interpolation="nearest")
@@ -50,11 +53,9 @@ def save_shown_frames(
         _draw_heatmap(last, np.asarray(heatmap, dtype=float), width, height)
     if target_uv is not None:
         last.plot(*target_uv, marker="o", markersize=11, markerfacecolor="none", markeredgecolor="lime",
-                  markeredgewidth=2, label="true target")
+                  markeredgewidth=2)
     if goal_uv is not None:
-        last.plot(*goal_uv, marker="x", markersize=9, color="red", markeredgewidth=2.5, label="goal")
-    if goal_uv is not None or target_uv is not None:
-        last.legend(loc="lower center", bbox_to_anchor=(0.5, -0.22), ncol=2, fontsize=7, frameon=False)
+        last.plot(*goal_uv, marker="x", markersize=9, color="red", markeredgewidth=2.5)
     last.set_xlim(-0.5, width - 0.5)
     last.set_ylim(height - 0.5, -0.5)
     if title:
@@ -66,12 +67,17 @@ def save_shown_frames(
 
 
 def _draw_heatmap(axis, heatmap: np.ndarray, width: int, height: int) -> None:
+    """The cells Meshcat colours (heatmap_cells), in Meshcat's colours, the rest left clear."""
     m = heatmap.shape[0]
-    peak = heatmap.max()
-    scores = heatmap / peak if peak > 0 else heatmap
+    cells = heatmap_cells(heatmap)
+    if not cells:
+        return
+    overlay = np.zeros((m, m, 4))
+    for row, column, score in cells:
+        overlay[row, column] = heatmap_cell_rgba(score)
     extent = (-0.5, width - 0.5, height - 0.5, -0.5)
-    axis.imshow(scores, cmap="magma", alpha=0.55, extent=extent, interpolation="nearest", vmin=0.0, vmax=1.0)
-    row, column = np.unravel_index(int(np.argmax(heatmap)), heatmap.shape)
+    axis.imshow(overlay, extent=extent, interpolation="nearest")
+    row, column, _ = cells[0]
     cell_w, cell_h = width / m, height / m
     axis.add_patch(Rectangle((column * cell_w - 0.5, row * cell_h - 0.5), cell_w, cell_h,
                              fill=False, edgecolor="white", linewidth=1.5))

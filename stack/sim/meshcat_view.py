@@ -54,7 +54,7 @@ _EXECUTED_RADIUS = 0.0018
 _EXECUTED_RGBA = Rgba(0.05, 0.05, 0.05, 1.0)
 _PREDICTED_RGBA = Rgba(1.0, 0.1, 0.1, 1.0)
 _TRUE_TARGET_RGBA = Rgba(0.1, 0.95, 0.25, 1.0)
-_PERCEPTION_RGBA = Rgba(0.3, 0.3, 0.9, 1.0)
+_PERCEPTION_RGBA = Rgba(0.35, 0.35, 0.85, 0.55)
 
 
 def set_layer_visible(meshcat: Meshcat, layer: str, visible: bool) -> None:
@@ -126,6 +126,14 @@ def heatmap_cells(heatmap: np.ndarray) -> list[tuple[int, int, float]]:
     return cells
 
 
+def heatmap_cell_rgba(score: float) -> tuple[float, float, float, float]:
+    """A cell's colour at `score` (its score / the peak's): cyan and fainter at the floor,
+    magenta and denser at the peak."""
+    colour = _HEATMAP_LOW + score * (_HEATMAP_HIGH - _HEATMAP_LOW)
+    alpha = _HEATMAP_ALPHA[0] + score * (_HEATMAP_ALPHA[1] - _HEATMAP_ALPHA[0])
+    return (*colour.tolist(), float(alpha))
+
+
 def cell_corners_W(row: int, column: int, m: int, calibration: CameraCalibration, plane_z: float) -> np.ndarray:
     """The 4 world corners (4 x 3) of grid cell (row, column) where the camera sees them on
     the plane z = plane_z."""
@@ -153,11 +161,9 @@ def draw_heatmap(meshcat: Meshcat, heatmap: np.ndarray, calibration: CameraCalib
     faces = np.asfortranarray(np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32).T)
     cells = heatmap_cells(heatmap)
     for row, column, score in cells:
-        colour = _HEATMAP_LOW + score * (_HEATMAP_HIGH - _HEATMAP_LOW)
-        alpha = _HEATMAP_ALPHA[0] + score * (_HEATMAP_ALPHA[1] - _HEATMAP_ALPHA[0])
         corners = cell_corners_W(row, column, m, calibration, HEATMAP_HEIGHT)
         meshcat.SetTriangleMesh(f"{HEATMAP_PATH}/cells/r{row}c{column}", np.asfortranarray(corners.T), faces,
-                                Rgba(*colour, alpha))
+                                Rgba(*heatmap_cell_rgba(score)))
     if cells:
         row, column, _ = cells[0]
         corners = cell_corners_W(row, column, m, calibration, HEATMAP_HEIGHT + 0.002)
