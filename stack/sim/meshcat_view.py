@@ -20,7 +20,7 @@ from perception.calibration import CameraCalibration
 from planner.pick_place import PickPlacePlan
 from planner.world import PlanningWorld
 from stack.sim.meshcat_shapes import set_outline, set_tube
-from stack.sim.scenario import BinSpec
+from stack.sim.scenario import POLYGON_SIDES, BinSpec, polygon_corners_B
 
 HEATMAP_PATH = "heatmap"
 PLAN_PATH = "planned_path"
@@ -97,10 +97,13 @@ def draw_goal(meshcat: Meshcat, predicted_W: np.ndarray, true_target: BinSpec | 
 
 
 def bin_rim_outline(bin_spec: BinSpec, sides: int = 24) -> np.ndarray:
-    """The bin's outer rim (K x 3, world): a circle for a round bin, else its rectangle."""
+    """The bin's outer rim (K x 3, world): a circle for a round bin, its polygon for a hexagonal
+    or triangular one, else its rectangle."""
     if bin_spec.shape == "round":
         angles = 2 * np.pi * np.arange(sides) / sides
         local = 0.5 * bin_spec.length * np.column_stack([np.cos(angles), np.sin(angles)])
+    elif bin_spec.shape in POLYGON_SIDES:
+        local = polygon_corners_B(POLYGON_SIDES[bin_spec.shape], bin_spec.length)
     else:
         half = 0.5 * np.array([bin_spec.length, bin_spec.width])
         local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
