@@ -2,8 +2,9 @@
 
 - The targetness check: how well "is this appearance a target" can be told from the scenes
   alone. Target rates per appearance key (hue bucket, shape, pattern, and their combinations)
-  are fitted on the scenes of half the tasks and used to pick a bin in each scene of the other
-  half; the best of these readers is reported beside chance (1 / number of bins). A split
+  are fitted on the scenes of half the tasks; the reader best on those scenes picks a bin in
+  each scene of the other half, and its success there (with a 95% interval) is reported beside
+  chance (1 / number of bins). A split
   where appearances are targets and decoys about equally often scores at chance.
 - The structure reader: picks the bin that shares the most attributes with the scene's other
   bins, from the stored geometry. A scene built around its target (the target at the centre
@@ -65,13 +66,18 @@ def _pick_accuracy(scenes, score) -> float:
 
 
 def targetness_check(dataset) -> dict:
+    """Fits each reader's target rates on the scenes of the even tasks, chooses the reader that
+    does best on those same scenes, and scores it on the scenes of the odd tasks, with a 95%
+    Wilson interval: the check is at chance when chance lies inside it."""
+    from learned.reporting.intervals import wilson_interval
+
     scenes = scene_bins(dataset)
     if not scenes:
         raise ValueError(f"{dataset.path}: no scenes to check")
     fit = [s for s in scenes if s[0] % 2 == 0]
     held = [s for s in scenes if s[0] % 2 == 1] or fit
     chance = float(np.mean([1.0 / len(bins) for _, _, bins in held]))
-    readers = {}
+    fitted, scored = {}, {}
     for size in range(1, len(_KEYS) + 1):
         for features in itertools.combinations(_KEYS, size):
             targets, seen = collections.Counter(), collections.Counter()
@@ -87,15 +93,20 @@ def targetness_check(dataset) -> dict:
                 key = _key(bin_, features)
                 return (targets[key] + prior) / (seen[key] + 1)
 
-            readers["+".join(features)] = _pick_accuracy(held, score)
-    best = max(readers, key=readers.get)
+            name = "+".join(features)
+            fitted[name] = _pick_accuracy(fit, score)
+            scored[name] = _pick_accuracy(held, score)
+    best = max(fitted, key=fitted.get)
+    low, high = wilson_interval(round(scored[best] * len(held)), len(held))
     return {
         "scenes_fitted": len(fit),
         "scenes_scored": len(held),
         "chance": chance,
         "best_reader": best,
-        "best_accuracy": readers[best],
-        "readers": readers,
+        "best_accuracy": scored[best],
+        "best_accuracy_ci95": [low, high],
+        "at_chance": bool(low <= chance <= high),
+        "readers": scored,
         "structure_reader_accuracy": structure_reader(held),
     }
 
@@ -104,7 +115,7 @@ def structure_reader(scenes) -> float:
     """Success of picking the bin that shares the most attributes with the other bins."""
 
     def shared(a: dict, b: dict) -> int:
-        return (hue_distance(a["hue"], b["hue"]) < SAME_HUE) + (a["shape"] == b["shape"]) + (a["pattern"] == b["pattern"])
+        return int(hue_distance(a["hue"], b["hue"]) < SAME_HUE) + int(a["shape"] == b["shape"]) + int(a["pattern"] == b["pattern"])
 
     total = 0.0
     for _, target, bins in scenes:

@@ -97,8 +97,10 @@ def inspect(args, argv=None) -> int:
         check = summary.pop("targetness_check")
         for key, value in summary.items():
             print(f"{key}: {value}")
-        print(f"targetness check (scenes without demos): best reader {check['best_reader']} picks the target in "
-              f"{check['best_accuracy']:.1%} of {check['scenes_scored']} scenes; chance {check['chance']:.1%}; "
+        low, high = check["best_accuracy_ci95"]
+        print(f"targetness check (scenes without demos): the reader of {check['best_reader']} picks the target in "
+              f"{check['best_accuracy']:.1%} (95% CI {low:.1%}-{high:.1%}) of {check['scenes_scored']} held-out scenes; "
+              f"chance {check['chance']:.1%}: {'at chance' if check['at_chance'] else 'NOT at chance'}; "
               f"structure reader {check['structure_reader_accuracy']:.1%}")
     return 0
 
