@@ -22,8 +22,10 @@ from pathlib import Path
 
 import yaml
 
+from perception.errors import UserError
 
-class ConfigError(ValueError):
+
+class ConfigError(UserError):
     """A config file or value that does not fit its dataclass; the message names where."""
 
 

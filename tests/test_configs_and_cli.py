@@ -126,7 +126,7 @@ def test_a_run_trained_from_a_config_file_records_it(train_file, tmp_path):
                       f"data: [{train_file}]\n")
     assert train_main(["--config", str(config), "--out", str(tmp_path / "run"), "--batch", "2"]) == 0
     saved = json.loads((tmp_path / "run/config.json").read_text())
-    assert saved["format_version"] == 2 and saved["model"]["channels"] == 4
+    assert saved["format_version"] == 3 and saved["model"]["channels"] == 4
     assert (saved["train"]["batch"], saved["train"]["seed"], saved["train"]["inner"]["step_size"]) == (2, 3, 50.0)
     _, train, _ = load_run(tmp_path / "run")
     assert train.batch == 2

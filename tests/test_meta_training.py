@@ -59,10 +59,10 @@ def test_corrupt_or_mismatched_checkpoints_are_one_clear_error(tiny_train, tmp_p
     _train(tiny_train, tmp_path / "run", 2)
     (tmp_path / "run/model.safetensors").write_bytes(b"garbage")
     model = load_run(tmp_path / "run")[0]
-    with pytest.raises(CheckpointError, match="corrupt weights"):
+    with pytest.raises(CheckpointError, match="model.safetensors: .* corrupt"):
         load_weights(tmp_path / "run", model)
     assert eval_main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train)]) == 2
-    assert "corrupt weights" in capsys.readouterr().err
+    assert "model.safetensors: its SHA-256 differs" in capsys.readouterr().err
     other = MlmaDaml(MlmaConfig(resolution=32, channels=16))
     _train(tiny_train, tmp_path / "ok", 2)
     with pytest.raises(CheckpointError, match="shape"):

@@ -18,20 +18,20 @@ import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter, add_options, given_options, load_file, merged
-from learned.data.dataset import DatasetError
 from learned.reporting.markdown import write_between_markers
 from learned.reporting.results import command_line, evaluation_document, write_document
 from learned.reporting.meta_tables import (TABLE_BEGIN, TABLE_END, load_records, plot_tables, rows_from_records,
                                            table_markdown, write_records)
-from learned.training.checkpoint import CheckpointError
 from learned.training.evaluation import EvalConfig
 from learned.training.runs import evaluate_checkpoint
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 
 def _tables(args) -> int:
     records = load_records(args.table)
     if not records:
-        raise ValueError(f"no evaluated runs in {args.table} (expected RUNS/<row>/seed<k>/eval_<split>.json or JSON lines)")
+        raise UserError(f"no evaluated runs in {args.table} (expected RUNS/<row>/seed<k>/eval_<split>.json or JSON lines)")
     if args.record is not None:
         write_records(records, args.record)
         print(f"wrote {len(records)} run records to {args.record}")
@@ -84,11 +84,11 @@ def main(argv=None) -> int:
         if args.table is not None:
             return _tables(args)
         if args.checkpoint is None or args.data is None:
-            raise ValueError("give --checkpoint and --data (or --table RUNS)")
+            raise UserError("give --checkpoint and --data (or --table RUNS)")
         config = eval_config(args)
         summary = evaluate_checkpoint(args.checkpoint, args.data, config)
-    except (DatasetError, CheckpointError, ValueError) as error:
-        print(f"meta-eval: error: {error}", file=sys.stderr)
+    except UserError as error:
+        print(f"meta-eval: error: {one_line(error)}", file=sys.stderr)
         return 2
     print(json.dumps({key: value for key, value in summary.items() if key != "records"}))
     if args.json:

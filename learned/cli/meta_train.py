@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter, add_options, as_mapping, dump_yaml, given_options, load_yaml
-from learned.data.dataset import DatasetError
 from learned.data.task_data import TaskData
 from learned.methods.base import MethodConfig
 from learned.methods.registry import (
@@ -29,10 +28,11 @@ from learned.methods.registry import (
     method_entry,
     method_names,
 )
-from learned.training.checkpoint import CheckpointError
 from learned.training.runs import (RunSpec, check_new_run_directory, model_options, resume_spec, spec_from_mappings,
                                    train_run)
-from learned.training.train import TrainConfig
+from learned.training.train import TrainConfig, TrainingDiverged
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 # The MLMA methods' own model options: flag -> (MlmaConfig's field, help).
 _MLMA_OPTIONS = {"n": ("num_heads", "attention heads n"), "d": ("decay", "decay factor d of Eq. 5")}
@@ -85,7 +85,7 @@ def _given_mapping(args, file: dict) -> dict:
         value = getattr(args, flag)
         if value is not None:
             if field not in config_fields_of(method):
-                raise ValueError(f"--{flag} applies to the MLMA methods, not '{method}'")
+                raise UserError(f"--{flag} applies to the MLMA methods, not '{method}'")
             model[field] = value
     model.update(model_options(method, args.model_option))
     if model:
@@ -103,7 +103,7 @@ def new_run_spec(args) -> tuple[RunSpec, TaskData]:
     """spec_from_args, and the run's data (which sets the model's input size)."""
     spec = spec_from_args(args)
     if not spec.data:
-        raise ValueError("--data is required for a new run (or 'data' in --config)")
+        raise UserError("--data is required for a new run (or 'data' in --config)")
     data = TaskData.load_all(list(spec.data))
     spec.model = {"resolution": data.resolution, "grid_size": data.grid_size, **spec.model}
     return spec, data
@@ -120,10 +120,10 @@ def train_main(argv=None) -> int:
             print(dump_yaml(as_mapping(spec_from_args(args))), end="")
             return 0
         if args.out is None:
-            raise ValueError("--out RUN_DIR is required (the run's directory)")
+            raise UserError("--out RUN_DIR is required (the run's directory)")
         if args.resume:
             if args.config:
-                raise ValueError("--resume continues the run's own config; --config does not apply")
+                raise UserError("--resume continues the run's own config; --config does not apply")
             given = given_options(args, TrainConfig)
             ignored = sorted(set(given) - {"iterations"})
             if ignored:
@@ -135,13 +135,12 @@ def train_main(argv=None) -> int:
         spec, data = new_run_spec(args)
         train_run(spec, args.out, data=data)
         return 0
-    except (DatasetError, CheckpointError, ValueError) as error:
-        print(f"meta-train: error: {_one_line(error)}", file=sys.stderr)
+    except UserError as error:
+        print(f"meta-train: error: {one_line(error)}", file=sys.stderr)
         return 2
-
-
-def _one_line(error: Exception) -> str:
-    return " ".join(str(error).split())
+    except TrainingDiverged as error:
+        print(f"meta-train: error: {one_line(error)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -14,6 +14,8 @@ from pathlib import Path
 from learned.config import HelpFormatter, load_yaml
 from learned.training.runs import spec_from_mappings
 from learned.training.table_runs import CPU_TABLE_CONFIG, SEEDS, TablePlan, rows_named, run_table
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,13 +48,13 @@ def main(argv=None) -> int:
         if args.train_config is None:
             args.train_config = CPU_TABLE_CONFIG
             if not args.train_config.is_file():
-                raise ValueError("configs/table.yaml is not beside this installation (run from a checkout, "
+                raise UserError("configs/table.yaml is not beside this installation (run from a checkout, "
                                  "or pass --train-config FILE.yaml)")
         if not args.train_config.is_file():
-            raise ValueError(f"{args.train_config}: no such config file (pass --train-config FILE.yaml)")
+            raise UserError(f"{args.train_config}: no such config file (pass --train-config FILE.yaml)")
         spec_from_mappings(load_yaml(args.train_config), where=(str(args.train_config),))  # a bad file fails here
-    except ValueError as error:
-        print(f"table-runs: error: {error}", file=sys.stderr)
+    except UserError as error:
+        print(f"table-runs: error: {one_line(error)}", file=sys.stderr)
         return 2
     plan = TablePlan(args.runs, list(args.train), args.val, args.val_robot, args.test1, args.test2, args.test3,
                      list(args.config), args.train_config)

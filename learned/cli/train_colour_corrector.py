@@ -15,9 +15,10 @@ import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter, add_options, given_options, load_file, merged
-from learned.data.dataset import DatasetError
-from learned.training.checkpoint import CheckpointError
 from learned.training.colour_corrector import CorrectorTrainConfig, resumed_config, train_corrector
+from learned.training.train import TrainingDiverged
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 # What --resume takes from the command line; the rest is the run's own.
 RESUMABLE_OPTIONS = ("save_every", "validation")
@@ -40,7 +41,7 @@ def config_from_args(args) -> CorrectorTrainConfig:
     given = given_options(args, CorrectorTrainConfig)
     if args.resume:
         if args.config:
-            raise ValueError("--resume continues the run's own config; --config does not apply")
+            raise UserError("--resume continues the run's own config; --config does not apply")
         return merged(resumed_config(args.out), {k: v for k, v in given.items() if k in RESUMABLE_OPTIONS})
     config = CorrectorTrainConfig()
     if args.config:
@@ -55,9 +56,12 @@ def main(argv=None) -> int:
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(report, indent=2))
-    except (DatasetError, CheckpointError, ValueError, OSError) as error:
-        print(f"train-colour-corrector: error: {' '.join(str(error).split())}", file=sys.stderr)
+    except UserError as error:
+        print(f"train-colour-corrector: error: {one_line(error)}", file=sys.stderr)
         return 2
+    except (TrainingDiverged, OSError) as error:
+        print(f"train-colour-corrector: error: {one_line(error)}", file=sys.stderr)
+        return 1
     return 0
 
 

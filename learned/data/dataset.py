@@ -13,6 +13,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from perception.errors import UserError
+
 SCHEMA_VERSION = 1
 SPLITS = ("train", "test1", "test2", "test3")
 
@@ -37,7 +39,7 @@ EPISODE_ATTRS = ("task_id", "scene_index", "scene_seed", "target_index", "augmen
 FILE_ATTRS = ("schema_version", "split", "resolution", "grid_size", "seed", "num_tasks", "scenes_per_task")
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError):
     """A dataset file that cannot be used; the message names the file and the field."""
 
 

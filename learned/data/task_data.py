@@ -20,6 +20,7 @@ from perception.corruption_levels import (
     UNIFORM_HALF_WIDTH,
 )
 from perception.grid import cell_index, world_to_cell
+from perception.errors import UserError
 
 
 @dataclasses.dataclass
@@ -77,7 +78,7 @@ class TaskData:
         first = parts[0]
         for path, part in zip(paths, parts):
             if (part.split, part.resolution, part.grid_size) != (first.split, first.resolution, first.grid_size):
-                raise ValueError(f"{path} is a {part.resolution} px {part.split} split; {paths[0]} is a "
+                raise UserError(f"{path} is a {part.resolution} px {part.split} split; {paths[0]} is a "
                                  f"{first.resolution} px {first.split} split")
         if len(parts) == 1:
             return first
@@ -161,9 +162,9 @@ ENHANCEMENTS = ("gaussian_noise", "uniform_noise", "salt_and_pepper", "rgb_trans
 def check_enhancements(fraction: float, kinds: tuple[str, ...]) -> None:
     unknown = sorted(set(kinds) - set(ENHANCEMENTS))
     if unknown or not kinds:
-        raise ValueError(f"unknown enhancement(s) {unknown or list(kinds)}; known: {', '.join(ENHANCEMENTS)}")
+        raise UserError(f"unknown enhancement(s) {unknown or list(kinds)}; known: {', '.join(ENHANCEMENTS)}")
     if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"the enhanced fraction must lie in [0, 1], got {fraction}")
+        raise UserError(f"the enhanced fraction must lie in [0, 1], got {fraction}")
 
 
 def enhance_images(batch: MetaBatch, rng: np.random.Generator, fraction: float = 0.8,

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import torch
 from torch import nn
+from perception.errors import UserError
 
 # Place positions are regressed relative to the middle of the workspace, in decimetres.
 POSITION_OFFSET = (0.42, 0.0, 0.14)
@@ -48,9 +49,9 @@ class MethodConfig:
 
     def __post_init__(self):
         if self.resolution % 4 or self.resolution // 4 < self.grid_size:
-            raise ValueError("resolution must be a multiple of 4 with resolution / 4 >= grid_size")
+            raise UserError("resolution must be a multiple of 4 with resolution / 4 >= grid_size")
         if self.cl_loss not in ("cross_entropy", "mse"):
-            raise ValueError("cl_loss must be 'cross_entropy' or 'mse'")
+            raise UserError("cl_loss must be 'cross_entropy' or 'mse'")
 
 
 class MetaModel(nn.Module):

@@ -112,7 +112,10 @@ def load_corrector(directory: Path) -> DemoColourCorrector:
     if config.get("kind") != "colour-corrector":
         raise CheckpointError(f"{directory}: not a colour corrector checkpoint")
     try:
-        corrector = DemoColourCorrector(ColourCorrectorConfig(**config["model"]))
+        # The initial weights are overwritten: drawing them must not move the global torch RNG
+        # (a run that loads the corrector on its first step would draw differently on resume).
+        with torch.random.fork_rng(devices=[]):
+            corrector = DemoColourCorrector(ColourCorrectorConfig(**config["model"]))
     except TypeError as error:
         raise CheckpointError(f"{directory}: config.json does not describe a colour corrector ({error})") from None
     load_weights(directory, corrector)

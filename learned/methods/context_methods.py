@@ -22,6 +22,7 @@ from torch import nn
 
 from learned.methods.layers import ConvNormRelu, add_coordinates
 from learned.methods.base import MetaModel, MethodConfig
+from perception.errors import UserError
 
 
 @dataclasses.dataclass
@@ -34,7 +35,7 @@ class ContextConfig(MethodConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.method not in ("tecnets", "contextual"):
-            raise ValueError(f"unknown context method '{self.method}'")
+            raise UserError(f"unknown context method '{self.method}'")
 
 
 def grid_decoder(in_channels: int, channels: int) -> nn.Sequential:

@@ -38,6 +38,7 @@ from learned.methods.base import (
     hidden_layers,
     position_from_features,
 )
+from perception.errors import UserError
 
 TRUNK_OF_METHOD = {"daml": "plain5", "daml-linear": "plain5", "daml-dagger": "resnet12", "daml-star": "resnet18",
                    "tar-mil": "plain5"}
@@ -61,7 +62,7 @@ class DamlConfig(MethodConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.method not in TRUNK_OF_METHOD:
-            raise ValueError(f"unknown DAML method '{self.method}'")
+            raise UserError(f"unknown DAML method '{self.method}'")
 
 
 class ResidualBlock(nn.Module):

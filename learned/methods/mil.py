@@ -27,6 +27,7 @@ from learned.methods.base import (
     hidden_layers,
     position_from_features,
 )
+from perception.errors import UserError
 
 
 @dataclasses.dataclass
@@ -39,7 +40,7 @@ class MilConfig(MethodConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.method != "mil":
-            raise ValueError(f"unknown MIL method '{self.method}'")
+            raise UserError(f"unknown MIL method '{self.method}'")
 
 
 class Mil(MetaModel):
@@ -70,7 +71,7 @@ class Mil(MetaModel):
         """Behaviour cloning on a robot demo: every frame's pre-update output against the
         commanded place position (decimetres squared)."""
         if support is None or not torch.isfinite(support.place_W).all():
-            raise ValueError("MIL adapts by behaviour cloning and needs a robot demonstration with its actions")
+            raise UserError("MIL adapts by behaviour cloning and needs a robot demonstration with its actions")
         predicted = position_from_features(self.pre_update_head, self._hidden(demo))
         return ((predicted - support.place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
 

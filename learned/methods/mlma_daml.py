@@ -57,6 +57,7 @@ from learned.methods.base import (
     fully_connected,
     position_from_features,
 )
+from perception.errors import UserError
 
 MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
 FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions
@@ -104,7 +105,7 @@ class MlmaConfig(MethodConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.method not in MLMA_METHODS:
-            raise ValueError(f"unknown MLMA method '{self.method}'")
+            raise UserError(f"unknown MLMA method '{self.method}'")
 
 
 class MlmaDaml(MetaModel):

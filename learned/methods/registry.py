@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import typing
+from perception.errors import UserError
 
 if typing.TYPE_CHECKING:
     from learned.methods.base import MetaModel
@@ -98,5 +99,5 @@ def config_fields_of(method: str) -> set[str]:
 
 def _spec(name: str) -> MethodSpec:
     if name not in BUILTIN_METHODS:
-        raise ValueError(f"unknown method '{name}'; known: {', '.join(method_names())}")
+        raise UserError(f"unknown method '{name}'; known: {', '.join(method_names())}")
     return BUILTIN_METHODS[name]

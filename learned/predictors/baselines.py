@@ -12,6 +12,7 @@ from learned.predictors.interface import (
 )
 from perception.calibration import CameraCalibration
 from perception.grid import BIN_TOP_HEIGHT, cell_to_world, world_to_cell
+from perception.errors import UserError
 
 
 class OraclePredictor(GoalPredictor):
@@ -19,7 +20,7 @@ class OraclePredictor(GoalPredictor):
 
     def predict(self, query: GoalQuery) -> GoalPrediction:
         if query.privileged_target_W is None:
-            raise ValueError("the oracle needs the privileged target; this query has none")
+            raise UserError("the oracle needs the privileged target; this query has none")
         return GoalPrediction(np.asarray(query.privileged_target_W, dtype=float), head="oracle")
 
 
@@ -47,6 +48,6 @@ class RandomBinPredictor(GoalPredictor):
 
     def predict(self, query: GoalQuery) -> GoalPrediction:
         if query.privileged_bin_centres_W is None or len(query.privileged_bin_centres_W) == 0:
-            raise ValueError("the random baseline needs the bin centres; this query has none")
+            raise UserError("the random baseline needs the bin centres; this query has none")
         index = int(self._rng.integers(len(query.privileged_bin_centres_W)))
         return GoalPrediction(np.asarray(query.privileged_bin_centres_W[index], dtype=float), head="random")

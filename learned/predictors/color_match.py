@@ -9,6 +9,7 @@ from learned.predictors.interface import GoalPrediction, GoalPredictor, GoalQuer
 from perception.calibration import CameraCalibration
 from perception.color_match import color_match_goal
 from perception.grid import BIN_TOP_HEIGHT
+from perception.errors import UserError
 
 
 class ColorMatchPredictor(GoalPredictor):
@@ -19,7 +20,7 @@ class ColorMatchPredictor(GoalPredictor):
 
     def predict(self, query: GoalQuery) -> GoalPrediction:
         if query.demonstration is None:
-            raise ValueError("color-match needs a demonstration")
+            raise UserError("color-match needs a demonstration")
         height, width = query.rgb.shape[:2]
         calibration = CameraCalibration(query.K, query.X_WC, width, height)
         goal = color_match_goal(query.demonstration.frames, query.rgb, calibration, BIN_TOP_HEIGHT)

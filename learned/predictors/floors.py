@@ -17,6 +17,7 @@ import numpy as np
 from learned.predictors.interface import GoalPrediction, GoalPredictor, GoalQuery
 from perception.calibration import CameraCalibration
 from perception.grid import BIN_TOP_HEIGHT, cell_to_world
+from perception.errors import UserError
 
 
 def mean_target(data: str | Path) -> np.ndarray:
@@ -33,10 +34,10 @@ class ConstantPredictor(GoalPredictor):
 
     def __init__(self, position=None, data: str | Path | None = None):
         if (position is None) == (data is None):
-            raise ValueError("constant needs exactly one of position=(x, y, z) or data=SPLIT.h5")
+            raise UserError("constant needs exactly one of position=(x, y, z) or data=SPLIT.h5")
         self.position_W = np.asarray(position, dtype=float) if position is not None else mean_target(data)
         if self.position_W.shape != (3,) or not np.all(np.isfinite(self.position_W)):
-            raise ValueError(f"constant: position must be 3 finite numbers, got {position!r}")
+            raise UserError(f"constant: position must be 3 finite numbers, got {position!r}")
 
     def predict(self, query: GoalQuery) -> GoalPrediction:
         return GoalPrediction(self.position_W.copy(), head="constant")
@@ -47,7 +48,7 @@ class BinCentroidPredictor(GoalPredictor):
 
     def predict(self, query: GoalQuery) -> GoalPrediction:
         if query.privileged_bin_centres_W is None or len(query.privileged_bin_centres_W) == 0:
-            raise ValueError("bin-centroid needs the bin centres; this query has none")
+            raise UserError("bin-centroid needs the bin centres; this query has none")
         return GoalPrediction(np.mean(np.asarray(query.privileged_bin_centres_W, dtype=float), axis=0),
                               head="bin-centroid")
 

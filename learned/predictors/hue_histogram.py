@@ -15,6 +15,7 @@ from learned.methods.mlma_daml import FEATURE_STRIDE, MlmaConfig
 from learned.data.task_data import to_images
 from learned.training.train import GRID_READINGS, PEAK_HEAD, grid_softmax
 from perception.calibration import CameraCalibration
+from perception.errors import UserError
 
 
 class HueHistogramMatch(GoalPredictor):
@@ -24,7 +25,7 @@ class HueHistogramMatch(GoalPredictor):
                  resolution: int = MlmaConfig.resolution, saturation_floor: float = MlmaConfig.hue_saturation_floor,
                  head: str = "C"):
         if head not in GRID_READINGS:
-            raise ValueError(f"hue-histogram reads its grid as C (Eq. 11's argmax cell) or {PEAK_HEAD}, not '{head}'")
+            raise UserError(f"hue-histogram reads its grid as C (Eq. 11's argmax cell) or {PEAK_HEAD}, not '{head}'")
         self.bins, self.prior_weight, self.grid_size = bins, prior_weight, grid_size
         # C-peak: the peak centroid of the overlaps themselves (non-negative), as MLMA-DAML++'s
         # C-peak reads its softmax.
@@ -53,7 +54,7 @@ class HueHistogramMatch(GoalPredictor):
         if query.demonstration is not None and query.demonstration is not self._adapted_to:
             self.adapt(query.demonstration)
         if self._target is None:
-            raise ValueError("hue-histogram needs a demonstration: call adapt() first")
+            raise UserError("hue-histogram needs a demonstration: call adapt() first")
         image = to_images(query.rgb, "cpu")
         histogram = nn.functional.avg_pool2d(hue_histogram(image, self.bins, self.saturation_floor), FEATURE_STRIDE)
         overlap = (histogram * self._target[:, None, None]).sum(dim=0)

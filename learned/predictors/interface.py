@@ -12,6 +12,7 @@ import abc
 import dataclasses
 
 import numpy as np
+from perception.errors import UserError
 
 
 @dataclasses.dataclass
@@ -28,7 +29,7 @@ class Demonstration:
 
     def __post_init__(self):
         if self.frames.ndim != 4 or self.frames.shape[-1] != 3 or self.frames.dtype != np.uint8:
-            raise ValueError(f"demonstration frames must be T x H x W x 3 uint8, got {self.frames.shape} {self.frames.dtype}")
+            raise UserError(f"demonstration frames must be T x H x W x 3 uint8, got {self.frames.shape} {self.frames.dtype}")
 
 
 @dataclasses.dataclass
@@ -44,11 +45,11 @@ class GoalQuery:
 
     def __post_init__(self):
         if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:
-            raise ValueError(f"rgb must be H x W x 3 uint8, got {self.rgb.shape} {self.rgb.dtype}")
+            raise UserError(f"rgb must be H x W x 3 uint8, got {self.rgb.shape} {self.rgb.dtype}")
         if self.depth.shape != self.rgb.shape[:2]:
-            raise ValueError(f"depth must be {self.rgb.shape[:2]}, got {self.depth.shape}")
+            raise UserError(f"depth must be {self.rgb.shape[:2]}, got {self.depth.shape}")
         if np.shape(self.K) != (3, 3) or np.shape(self.X_WC) != (4, 4):
-            raise ValueError("K must be 3 x 3 and X_WC 4 x 4")
+            raise UserError("K must be 3 x 3 and X_WC 4 x 4")
 
 
 @dataclasses.dataclass

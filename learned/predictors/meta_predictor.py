@@ -24,6 +24,7 @@ from learned.methods.registry import method_names
 from learned.data.task_data import to_images
 from learned.training.train import GRID_READINGS, PEAK_HEAD, adapt_to_demo, grid_softmax, pick_device
 from perception.calibration import CameraCalibration
+from perception.errors import UserError
 
 SHIPPED = {"mlma-daml++": SHIPPED_CHECKPOINTS / "mlma_daml_pp"}
 
@@ -35,7 +36,7 @@ class MetaPredictor(GoalPredictor):
     def __init__(self, checkpoint: str | Path | None = None, head: str | None = None, device: str = "cpu"):
         if checkpoint is None:
             if self.method not in SHIPPED:
-                raise ValueError(f"{self.method} ships no checkpoint: train one with `meta-train --method "
+                raise UserError(f"{self.method} ships no checkpoint: train one with `meta-train --method "
                                  f"{self.method}` and pass --checkpoint RUN_DIR")
             checkpoint = SHIPPED[self.method]
         model, train_config, _ = load_run(Path(checkpoint))
@@ -48,7 +49,7 @@ class MetaPredictor(GoalPredictor):
         head = head or ("C" if "C" in model.output_heads else "F")
         heads = model.output_heads + ((PEAK_HEAD,) if "C" in model.output_heads else ())
         if head not in heads:
-            raise ValueError(f"{self.method} has heads {list(heads)}, not '{head}'")
+            raise UserError(f"{self.method} has heads {list(heads)}, not '{head}'")
         self.head, self.inner = head, train_config.inner
         self._adapted = None
         self._adapted_to = None
@@ -61,9 +62,9 @@ class MetaPredictor(GoalPredictor):
     def adapt(self, demonstration: Demonstration) -> None:
         resolution = self.resolution
         if demonstration.frames.shape[1:3] != (resolution, resolution):
-            raise ValueError(f"demonstration frames must be {resolution} x {resolution}, got {demonstration.frames.shape[1:3]}")
+            raise UserError(f"demonstration frames must be {resolution} x {resolution}, got {demonstration.frames.shape[1:3]}")
         if self.model.needs_demo_actions and demonstration.place_W is None:
-            raise ValueError(f"{self.method} adapts by cloning a demo's actions; a {demonstration.domain} demo has none")
+            raise UserError(f"{self.method} adapts by cloning a demo's actions; a {demonstration.domain} demo has none")
         place = demonstration.place_W if demonstration.place_W is not None else np.full(3, np.nan)
         labels = SupportLabels(torch.tensor(place, dtype=torch.float32, device=self.device),
                                torch.tensor(-1, device=self.device))
@@ -77,9 +78,9 @@ class MetaPredictor(GoalPredictor):
         if query.demonstration is not None and query.demonstration is not self._adapted_to:
             self.adapt(query.demonstration)
         if self._adapted is None:
-            raise ValueError(f"{self.method} needs a demonstration before it can predict")
+            raise UserError(f"{self.method} needs a demonstration before it can predict")
         if query.rgb.shape[:2] != (self.resolution, self.resolution):
-            raise ValueError(f"query image must be {self.resolution} x {self.resolution}, got {query.rgb.shape[:2]}")
+            raise UserError(f"query image must be {self.resolution} x {self.resolution}, got {query.rgb.shape[:2]}")
         phi, buffers = self._adapted
         with torch.no_grad():
             outputs = call(self.model, phi, buffers, to_images(query.rgb[None], self.device), demo=self._demo)
@@ -87,7 +88,7 @@ class MetaPredictor(GoalPredictor):
         if "grid_logits" in outputs:
             heatmap = grid_softmax(outputs["grid_logits"][0]).cpu().numpy()
         if not all(bool(torch.isfinite(value).all()) for value in outputs.values() if torch.is_tensor(value)):
-            raise ValueError(f"{self.method} predicted non-finite values (NaN or inf): no goal to act on")
+            raise UserError(f"{self.method} predicted non-finite values (NaN or inf): no goal to act on")
         if self.head == "F":
             return GoalPrediction(outputs["position"][0].cpu().numpy().astype(float), head="F", heatmap=heatmap)
         height, width = query.rgb.shape[:2]
@@ -99,5 +100,5 @@ class MetaPredictor(GoalPredictor):
 def predictor_class(method: str) -> type[MetaPredictor]:
     """The goal predictor of one meta-learning method (a MetaPredictor subclass)."""
     if method not in method_names():
-        raise ValueError(f"unknown method '{method}'; known: {', '.join(method_names())}")
+        raise UserError(f"unknown method '{method}'; known: {', '.join(method_names())}")
     return type(f"MetaPredictor[{method}]", (MetaPredictor,), {"method": method, "name": method})

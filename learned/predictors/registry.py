@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 from learned.methods.registry import method_description, method_names
 from learned.predictors.interface import GoalPredictor
+from perception.errors import UserError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,7 +64,7 @@ def available_goal_predictors() -> list[str]:
 def register_goal_predictor(name: str, factory: Callable[..., GoalPredictor]) -> None:
     """Adds a predictor under `name` (an explicit call; nothing registers itself on import)."""
     if name in available_goal_predictors():
-        raise ValueError(f"goal predictor '{name}' is already registered")
+        raise UserError(f"goal predictor '{name}' is already registered")
     _ADDED[name] = factory
 
 
@@ -73,9 +74,9 @@ def goal_predictor_factory(name: str) -> Callable[..., GoalPredictor]:
         factory = _load(name, f"cannot load goal predictor '{name}'")
         # Checked before anything is called: an outside name must be a GoalPredictor class.
         if not (isinstance(factory, type) and issubclass(factory, GoalPredictor)):
-            raise ValueError(f"'{name}' is not a GoalPredictor subclass")
+            raise UserError(f"'{name}' is not a GoalPredictor subclass")
         if inspect.isabstract(factory):
-            raise ValueError(f"'{name}' is abstract (it does not implement predict)")
+            raise UserError(f"'{name}' is abstract (it does not implement predict)")
         return factory
     if name in _ADDED:
         return _ADDED[name]
@@ -83,7 +84,7 @@ def goal_predictor_factory(name: str) -> Callable[..., GoalPredictor]:
         return _load(_FIXED[name].target, f"built-in goal predictor '{name}' failed to load")
     if name in method_names():
         return _load(_META, "the meta-learned predictors failed to load")(name)
-    raise ValueError(f"unknown goal predictor '{name}'; known: {', '.join(available_goal_predictors())}")
+    raise UserError(f"unknown goal predictor '{name}'; known: {', '.join(available_goal_predictors())}")
 
 
 def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
@@ -91,7 +92,7 @@ def make_goal_predictor(name: str, **kwargs) -> GoalPredictor:
     factory = goal_predictor_factory(name)
     predictor = _construct(name, factory, kwargs)
     if not isinstance(predictor, GoalPredictor):
-        raise ValueError(f"'{name}' is not a GoalPredictor")
+        raise UserError(f"'{name}' is not a GoalPredictor")
     if ":" not in name:
         predictor.name = name
     return predictor
@@ -104,7 +105,7 @@ def _load(target: str, message: str):
     except (ImportError, AttributeError) as error:
         if module_name.startswith("learned."):  # a broken built-in is a bug: keep its traceback
             raise
-        raise ValueError(f"{message}: {error}") from None
+        raise UserError(f"{message}: {error}") from None
 
 
 def _construct(name: str, factory, kwargs: dict) -> GoalPredictor:
@@ -116,7 +117,7 @@ def _construct(name: str, factory, kwargs: dict) -> GoalPredictor:
     except TypeError as error:
         refused = sorted(set(kwargs) - set(signature.parameters))
         if not refused:  # every option is known; the call fails for another reason
-            raise ValueError(f"goal predictor '{name}': {error}") from None
-        raise ValueError(f"goal predictor '{name}' takes no option {', '.join(refused)} "
+            raise UserError(f"goal predictor '{name}': {error}") from None
+        raise UserError(f"goal predictor '{name}' takes no option {', '.join(refused)} "
                          f"(its options: {', '.join(signature.parameters) or 'none'})") from None
     return factory(**kwargs)

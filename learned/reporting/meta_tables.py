@@ -21,6 +21,7 @@ from learned.methods.registry import method_entry
 from learned.reporting.results import checkpoint_evaluation
 from learned.reporting.table_references import FLOORS, PAPER, PAPER_SOURCE
 from learned.training.table_runs import TABLE_ROWS
+from perception.errors import UserError
 
 TABLE_BEGIN = "<!-- meta-eval --table: begin -->"
 TABLE_END = "<!-- meta-eval --table: end -->"
@@ -93,10 +94,10 @@ def read_records(path: Path) -> list[dict]:
         try:
             record = json.loads(line)
         except json.JSONDecodeError as error:
-            raise ValueError(f"{path}:{number}: not a JSON line ({error})") from None
+            raise UserError(f"{path}:{number}: not a JSON line ({error})") from None
         missing = {"label", "seed", "method", "model", "train", "eval"} - set(record)
         if missing:
-            raise ValueError(f"{path}:{number}: a run record without {sorted(missing)}")
+            raise UserError(f"{path}:{number}: a run record without {sorted(missing)}")
         records.append(record)
     return _sorted(records)
 
@@ -107,7 +108,7 @@ def load_records(source: Path) -> list[dict]:
         return run_records(source)
     if source.is_file():
         return read_records(source)
-    raise ValueError(f"{source} is neither a runs directory nor a record file")
+    raise UserError(f"{source} is neither a runs directory nor a record file")
 
 
 def weights_read(evaluation: dict) -> str:

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Iterable, TypedDict
 
 from learned.reporting.intervals import wilson_interval
+from perception.errors import UserError
 
 SCHEMA = "mlma-pick-to-bin/results"
 SCHEMA_VERSION = 1
@@ -117,12 +118,12 @@ def results_document(kind: str, command: str, settings: dict, records: list[dict
 def check_document(document, source: str = "document") -> ResultsDocument:
     """`document` if it is a results document of this schema; ValueError naming what is wrong."""
     if not isinstance(document, dict) or document.get("schema") != SCHEMA:
-        raise ValueError(f"{source}: not a results document (no \"schema\": \"{SCHEMA}\")")
+        raise UserError(f"{source}: not a results document (no \"schema\": \"{SCHEMA}\")")
     if document.get("schema_version") != SCHEMA_VERSION:
-        raise ValueError(f"{source}: schema_version {document.get('schema_version')!r}, expected {SCHEMA_VERSION}")
+        raise UserError(f"{source}: schema_version {document.get('schema_version')!r}, expected {SCHEMA_VERSION}")
     missing = [field for field in ResultsDocument.__annotations__ if field not in document]
     if missing:
-        raise ValueError(f"{source}: missing {', '.join(missing)}")
+        raise UserError(f"{source}: missing {', '.join(missing)}")
     return document
 
 
@@ -138,14 +139,14 @@ def read_documents(path: Path) -> list[ResultsDocument]:
     try:
         text = path.read_text()
     except UnicodeDecodeError:
-        raise ValueError(f"{path}: not a text file of JSON documents") from None
+        raise UserError(f"{path}: not a text file of JSON documents") from None
     try:
         if path.suffix == ".jsonl":
             documents = [json.loads(line) for line in text.splitlines() if line.strip()]
         else:
             documents = [json.loads(text)]
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path}: not JSON ({error})") from None
+        raise UserError(f"{path}: not JSON ({error})") from None
     return [check_document(d, f"{path} (document {index + 1})") for index, d in enumerate(documents)]
 
 
@@ -176,7 +177,7 @@ def checkpoint_evaluation(document: dict) -> dict:
         return document
     document = check_document(document)
     if document["kind"] != "meta-eval":
-        raise ValueError(f"a {document['kind']} document, not a meta-eval one")
+        raise UserError(f"a {document['kind']} document, not a meta-eval one")
     summary = document["summary"]
     pairs = max((entry["trials"] for entry in summary.values()), default=0)
     settings = document["settings"]

@@ -19,8 +19,9 @@ from learned.data.task_data import TaskData, enhance_demo, to_images
 from learned.methods.colour_constancy import ColourCorrectorConfig, DemoColourCorrector, correct_demo, save_corrector, uncast
 from learned.methods.layers import hue_saturation_value
 from learned.training.checkpoint import CheckpointError, load_config, load_training_state, load_weights
-from learned.training.train import pick_device
+from learned.training.train import check_finite, pick_device, summary_writer
 from perception.background_repaint import background_colour
+from perception.errors import UserError
 
 
 @dataclasses.dataclass
@@ -78,7 +79,7 @@ def corrector_loss(corrector: DemoColourCorrector, observed, target) -> torch.Te
 def human_demos(path: Path) -> np.ndarray:
     data = TaskData.load(path)
     if "human" not in data.demos:
-        raise ValueError(f"{path} holds no human demos")
+        raise UserError(f"{path} holds no human demos")
     return data.demos["human"][data.has_demo["human"]]
 
 
@@ -124,14 +125,13 @@ def train_corrector(config: CorrectorTrainConfig, out: Path, resume: bool = Fals
     in out/tensorboard; with `resume`, continues exactly where the run in `out` stopped) and
     returns its report: the training config and, with config.validation, the errors per
     corruption."""
-    from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
     out = Path(out)
     if config.data is None:
-        raise ValueError("a training split is needed (--data)")
+        raise UserError("a training split is needed (--data)")
     if not resume and (out / "config.json").exists():
-        raise ValueError(f"{out} holds a corrector already; use --resume or another --out")
+        raise UserError(f"{out} holds a corrector already; use --resume or another --out")
     settings = {key: str(value) if isinstance(value, Path) else value
                 for key, value in dataclasses.asdict(config).items()}
     torch.manual_seed(config.seed)
@@ -147,13 +147,14 @@ def train_corrector(config: CorrectorTrainConfig, out: Path, resume: bool = Fals
         start = load_training_state(out, optimizer, rng)
         # The optimizer's restored rate is the schedule's at `start`; the cosine goes on from there.
         schedule.last_epoch = start
-    writer = SummaryWriter(str(out / "tensorboard"))
+    writer = summary_writer(out, start if resume else None)
     progress = tqdm(range(start, config.iterations), desc="colour corrector", mininterval=5,
                     initial=start, total=config.iterations)
     for step in progress:
         clean = to_images(demos[rng.choice(len(demos), config.batch)], device)
         observed, target = corrupted_batch(clean, rng)
         loss = corrector_loss(corrector, observed, target)
+        check_finite(step + 1, out, loss=loss)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -161,6 +162,7 @@ def train_corrector(config: CorrectorTrainConfig, out: Path, resume: bool = Fals
         progress.set_postfix(loss=f"{loss.item() * 255 ** 2:.1f}")
         writer.add_scalar("loss", loss.item(), step + 1)
         if (step + 1) % config.save_every == 0 and step + 1 < config.iterations:
+            check_finite(step + 1, out, model=corrector)
             save_corrector(out, corrector, {"training": settings}, optimizer, step + 1, rng)
     writer.close()
     report = {"training": settings}
@@ -168,5 +170,6 @@ def train_corrector(config: CorrectorTrainConfig, out: Path, resume: bool = Fals
         report["validation"] = {"data": str(config.validation),
                                 **validate(corrector, human_demos(Path(config.validation)), config.seed, device)}
         print(json.dumps(report["validation"], indent=1))
+    check_finite(config.iterations, out, model=corrector)
     save_corrector(out, corrector, report, optimizer, config.iterations, rng)
     return report

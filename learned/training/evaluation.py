@@ -10,6 +10,7 @@ import numpy as np
 from learned.config import option
 from learned.data.dataset import DemoDataset
 from learned.predictors.interface import Demonstration, GoalPredictor, GoalQuery
+from perception.errors import UserError
 
 SUCCESS_RADIUS = 0.08
 SUPPORT_DOMAIN = {"train": "human", "test1": "human", "test2": "human", "test3": "robot"}
@@ -29,11 +30,11 @@ class EvalConfig:
 
     def __post_init__(self):
         if self.limit is not None and self.limit < 1:
-            raise ValueError("limit must be at least 1")
+            raise UserError("limit must be at least 1")
         if self.stride < 1:
-            raise ValueError("stride must be at least 1")
+            raise UserError("stride must be at least 1")
         if self.domain not in (None, "human", "robot"):
-            raise ValueError(f"domain must be human or robot, got {self.domain!r}")
+            raise UserError(f"domain must be human or robot, got {self.domain!r}")
 
 
 def evaluation_pairs(dataset: DemoDataset) -> list[tuple[int, int]]:
@@ -78,7 +79,7 @@ def swapped_pairs(pairs: list[tuple[int, int]], task_ids, seed: int = 0) -> list
     falls towards its demo-free floor; one that ignores it scores as before.
     `task_ids[i]` is episode i's task."""
     if len({int(task_ids[s]) for s, _ in pairs}) < 2:
-        raise ValueError("the swapped-demo control needs pairs of at least two tasks")
+        raise UserError("the swapped-demo control needs pairs of at least two tasks")
     rng = np.random.default_rng(seed)
     supports = np.array([s for s, _ in pairs])
     support_tasks = np.array([int(task_ids[s]) for s in supports])

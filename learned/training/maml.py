@@ -17,6 +17,7 @@ from torch.func import functional_call, grad
 
 from learned.config import option
 from learned.methods.registry import DEFAULT_METHOD, inner_step_size
+from perception.errors import UserError
 
 Params = dict[str, torch.Tensor]
 
@@ -38,9 +39,9 @@ class InnerLoopConfig:
 
     def __post_init__(self):
         if self.steps < 0:
-            raise ValueError("inner steps must be >= 0")
+            raise UserError("inner steps must be >= 0")
         if not self.step_size >= 0:
-            raise ValueError("inner step size must be >= 0")
+            raise UserError("inner step size must be >= 0")
 
 
 def adapt(
@@ -93,6 +94,6 @@ def attention_factors(n: int, d: float) -> list[float]:
     """alpha_k of the paper's Eq. 5 for k = 1..n: (1/d)^(floor(n/2) - k + 1) for
     k <= floor(n/2), d^floor(k - n/2) otherwise."""
     if n < 1 or not d > 0:
-        raise ValueError("attention factors need n >= 1 and d > 0")
+        raise UserError("attention factors need n >= 1 and d > 0")
     half = n // 2
     return [(1.0 / d) ** (half - k + 1) if k <= half else d ** int((k - n / 2) // 1) for k in range(1, n + 1)]

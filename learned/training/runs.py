@@ -24,7 +24,9 @@ from learned.training.checkpoint import (
     save_checkpoint,
 )
 from learned.training.evaluation import SUPPORT_DOMAIN, EvalConfig, spread_pairs, swapped_pairs
-from learned.training.train import TrainConfig, evaluate_pairs, meta_loss, pick_device, selection_score
+from learned.training.train import (TrainConfig, check_finite, evaluate_pairs, meta_loss, pick_device, selection_score,
+                                    summary_writer)
+from perception.errors import UserError
 
 
 def load_run(directory: Path) -> tuple[MetaModel, TrainConfig, dict]:
@@ -51,18 +53,18 @@ def model_options(method: str, options: list[str]) -> dict:
     for option in options:
         name, separator, text = option.partition("=")
         if not separator or name not in types or name == "method":
-            raise ValueError(f"--model-option {option!r}: expected FIELD=VALUE with FIELD one of {sorted(set(types) - {'method'})}")
+            raise UserError(f"--model-option {option!r}: expected FIELD=VALUE with FIELD one of {sorted(set(types) - {'method'})}")
         kind = types[name] if isinstance(types[name], str) else types[name].__name__
         if kind == "bool":
             if text.lower() not in ("true", "false"):
-                raise ValueError(f"--model-option {option!r}: {name} is true or false")
+                raise UserError(f"--model-option {option!r}: {name} is true or false")
             parsed[name] = text.lower() == "true"
         else:
             convert = {"int": int, "float": float}.get(kind, str)
             try:
                 parsed[name] = convert(text)
             except ValueError:
-                raise ValueError(f"--model-option {option!r}: {name} is {'an' if kind == 'int' else 'a'} {kind}") from None
+                raise UserError(f"--model-option {option!r}: {name} is {'an' if kind == 'int' else 'a'} {kind}") from None
     return parsed
 
 
@@ -132,7 +134,7 @@ def check_new_run_directory(out: Path) -> None:
     """A new run needs an empty or missing directory (ValueError otherwise)."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
-        raise ValueError(f"{out} is not empty; use --resume or another --out")
+        raise UserError(f"{out} is not empty; use --resume or another --out")
 
 
 def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None = None,
@@ -141,7 +143,6 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
     RUN/best by validation success), TensorBoard curves in out/tensorboard, a progress bar.
     With `resume`, continues exactly where the run in `out` stopped. `device` (default:
     spec.device) is where it trains."""
-    from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
     out = Path(out)
@@ -155,13 +156,13 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
     model = build_model(spec.method, **spec.model).to(device)
     model_config = model.config
     if data.resolution != model_config.resolution:
-        raise ValueError(f"{spec.data[0]} is {data.resolution} px, the run expects {model_config.resolution}")
+        raise UserError(f"{spec.data[0]} is {data.resolution} px, the run expects {model_config.resolution}")
     if not data.has_demo[train_config.support_domain].any():
-        raise ValueError(f"{spec.method} trains on {train_config.support_domain} demos; the data has none")
+        raise UserError(f"{spec.method} trains on {train_config.support_domain} demos; the data has none")
     val = TaskData.load(spec.val) if spec.val else None
     val_domain = SUPPORT_DOMAIN[val.split] if val else None
     if val is not None and model.needs_demo_actions and val_domain != "robot":
-        raise ValueError(f"{spec.method} adapts from a robot demo's actions: validate on a split of robot demos (test3)")
+        raise UserError(f"{spec.method} adapts from a robot demo's actions: validate on a split of robot demos (test3)")
     optimizer = torch.optim.Adam(model.parameters(), lr=train_config.outer_lr)
     step = 0
     if resume:
@@ -172,34 +173,38 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
         "train": dataclasses.asdict(train_config), "data": [_relative(out, p) for p in spec.data],
         "val": _relative(out, spec.val) if spec.val else None, "device_of_last_run": str(device),
     }
-    writer = SummaryWriter(str(out / "tensorboard"))
+    writer = summary_writer(out, step if resume else None)
     domain = train_config.support_domain
     progress = tqdm(total=train_config.iterations, initial=step, desc=model_config.method, unit="it")
-    while step < train_config.iterations:
-        batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
-        if train_config.enhance_images:
-            batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
-        loss = meta_loss(model, batch, train_config.inner, model_config.cl_loss)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        step += 1
-        progress.update(1)
-        progress.set_postfix(loss=f"{loss.item():.3f}")
-        writer.add_scalar("loss/outer", loss.item(), step)
-        if step % train_config.save_every == 0 or step == train_config.iterations:
-            if val is not None:
-                pairs = val.pairs[: train_config.validation_pairs]
-                rates = evaluate_pairs(model, val, pairs, val_domain, train_config.inner, device)
-                for head, rate in rates.items():
-                    writer.add_scalar(f"validation/success_{head}", rate, step)
-                    progress.write(f"step {step}: validation success ({head} head) {rate:.3f}")
-                # RUN/best keeps the weights with the best validation success so far.
-                if selection_score(rates) > best_score(out):
-                    save_checkpoint(out / "best", {**run_config, "validation": rates, "step": step}, model)
-            save_checkpoint(out, run_config, model, optimizer, step, rng)
-    progress.close()
-    writer.close()
+    try:
+        while step < train_config.iterations:
+            batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
+            if train_config.enhance_images:
+                batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
+            loss = meta_loss(model, batch, train_config.inner, model_config.cl_loss)
+            check_finite(step + 1, out, loss=loss)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            step += 1
+            progress.update(1)
+            progress.set_postfix(loss=f"{loss.item():.3f}")
+            writer.add_scalar("loss/outer", loss.item(), step)
+            if step % train_config.save_every == 0 or step == train_config.iterations:
+                check_finite(step, out, model=model)
+                if val is not None:
+                    pairs = val.pairs[: train_config.validation_pairs]
+                    rates = evaluate_pairs(model, val, pairs, val_domain, train_config.inner, device)
+                    for head, rate in rates.items():
+                        writer.add_scalar(f"validation/success_{head}", rate, step)
+                        progress.write(f"step {step}: validation success ({head} head) {rate:.3f}")
+                    # RUN/best keeps the weights with the best validation success so far.
+                    if selection_score(rates) > best_score(out):
+                        save_checkpoint(out / "best", {**run_config, "validation": rates, "step": step}, model, step=step)
+                save_checkpoint(out, run_config, model, optimizer, step, rng)
+    finally:
+        progress.close()
+        writer.close()
 
 
 def _relative(out: Path, path: Path | str) -> str:
@@ -231,13 +236,13 @@ def evaluate_checkpoint(checkpoint: Path, data_path: Path, config: EvalConfig | 
     load_weights(checkpoint, model)
     data = TaskData.load(data_path)
     if data.resolution != model.config.resolution:
-        raise ValueError(f"{data_path} is {data.resolution} px; the checkpoint expects {model.config.resolution}")
+        raise UserError(f"{data_path} is {data.resolution} px; the checkpoint expects {model.config.resolution}")
     pairs = spread_pairs(data.pairs, data.task_ids, stride)[:limit]
     if swap_demos:
         pairs = swapped_pairs(pairs, data.task_ids, swap_seed)
     domain = domain or SUPPORT_DOMAIN[data.split]
     if domain not in data.has_demo or not data.has_demo[domain].any():
-        raise ValueError(f"{data_path} holds no {domain} demos (its split, {data.split}, has "
+        raise UserError(f"{data_path} holds no {domain} demos (its split, {data.split}, has "
                          f"{', '.join(d for d, has in data.has_demo.items() if has.any()) or 'none'})")
     records: list[dict] = []
     rates = evaluate_pairs(model, data, pairs, domain, train_config.inner, device, records)

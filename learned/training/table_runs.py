@@ -23,6 +23,7 @@ from pathlib import Path
 
 from learned.reporting.results import checkpoint_evaluation
 from learned.training.checkpoint import WEIGHTS_FILE
+from perception.errors import UserError
 
 SEEDS = (0, 1, 2)
 
@@ -158,7 +159,7 @@ def rows_named(labels: list[str] | None) -> list[TableRow]:
     """TABLE_ROWS, or those of `labels` (an unknown label is a ValueError)."""
     unknown = set(labels or ()) - {r.label for r in TABLE_ROWS}
     if unknown:
-        raise ValueError(f"unknown rows {sorted(unknown)}; known: {[r.label for r in TABLE_ROWS]}")
+        raise UserError(f"unknown rows {sorted(unknown)}; known: {[r.label for r in TABLE_ROWS]}")
     return [r for r in TABLE_ROWS if not labels or r.label in labels]
 
 

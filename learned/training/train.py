@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -16,6 +17,7 @@ from learned.methods.base import MetaModel, SupportLabels, outer_loss
 from learned.data.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs, check_enhancements
 from perception.calibration import CameraCalibration
 from perception.grid import BIN_TOP_HEIGHT, cell_to_world, index_to_cell, peak_centroid
+from perception.errors import UserError
 # The CL head read at its heatmap's peak centroid instead of Eq. 11's argmax cell centre
 # (peak_centroid_goal): scored beside C in every evaluation, never used to select a checkpoint.
 PEAK_HEAD = "C-peak"
@@ -47,9 +49,9 @@ class TrainConfig:
         check_enhancements(self.enhance_fraction, self.enhance_kinds)
         for name in ("iterations", "batch", "save_every", "validation_pairs"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+                raise UserError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not self.outer_lr > 0:
-            raise ValueError(f"outer_lr must be positive, got {self.outer_lr}")
+            raise UserError(f"outer_lr must be positive, got {self.outer_lr}")
 
     @classmethod
     def for_method(cls, method: str, **fields) -> TrainConfig:
@@ -57,6 +59,43 @@ class TrainConfig:
         defaults = cls(support_domain=method_entry(method).model_type.training_domain,
                        inner=InnerLoopConfig(step_size=inner_step_size(method)))
         return dataclasses.replace(defaults, **fields)
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss or weight that is no longer finite: training stops at that step, and the last
+    checkpoint written before it stays as it was."""
+
+
+def check_finite(step: int, out, loss: torch.Tensor | None = None, model: torch.nn.Module | None = None) -> None:
+    """Raises TrainingDiverged naming `step` and the last checkpoint in `out` when the loss
+    or a weight of `model` is NaN or infinite."""
+    from learned.training.checkpoint import read_manifest
+
+    problem = None
+    if loss is not None and not bool(torch.isfinite(loss).all()):
+        problem = f"the loss is {loss.item()}"
+    elif model is not None:
+        broken = next((name for name, value in model.state_dict().items()
+                       if value.is_floating_point() and not bool(torch.isfinite(value).all())), None)
+        if broken:
+            problem = f"weight '{broken}' holds NaN or inf"
+    if problem is None:
+        return
+    try:
+        manifest = read_manifest(out)
+    except ValueError:
+        manifest = None
+    kept = f"{out} keeps the checkpoint of step {manifest['step']}" if manifest else f"{out} holds no checkpoint yet"
+    raise TrainingDiverged(f"{problem} at step {step}: training stopped; {kept} (a lower --lr may help)")
+
+
+def summary_writer(out, resume_step: int | None = None):
+    """TensorBoard's writer for out/tensorboard. On a resume from `resume_step`, the events a
+    killed run logged after that step are purged, so replayed steps are not held twice."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    purge = resume_step + 1 if resume_step is not None else None
+    return SummaryWriter(str(Path(out) / "tensorboard"), purge_step=purge)
 
 
 def pick_device(name: str) -> torch.device:
@@ -113,7 +152,7 @@ def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: 
     CL head also as PEAK_HEAD. With `records` (a list), one dict per pair is appended to it:
     the support and query episodes, their tasks, and each head's success and error."""
     if model.needs_demo_actions and domain != "robot":
-        raise ValueError(f"{model.config.method} adapts from a demo's actions; {data.split} has {domain} demos without them")
+        raise UserError(f"{model.config.method} adapts from a demo's actions; {data.split} has {domain} demos without them")
     results = {"F": [], "C": [], PEAK_HEAD: []}
     model.eval()
     for start in range(0, len(pairs), 16):

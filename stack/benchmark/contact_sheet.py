@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from perception.calibration import CameraCalibration
+from perception.errors import UserError
 
 _SCALE = 2
 
@@ -51,7 +52,7 @@ def draw_contact_sheet(dataset, path: Path, rows: int) -> None:
         if len(lines) == rows:
             break
     if not lines:
-        raise ValueError(f"{dataset.path}: no episode has demonstration frames to show")
+        raise UserError(f"{dataset.path}: no episode has demonstration frames to show")
     width = max(line.shape[1] for line in lines)
     sheet = np.vstack([np.pad(line, ((0, 4), (0, width - line.shape[1]), (0, 0))) for line in lines])
     Path(path).parent.mkdir(parents=True, exist_ok=True)

@@ -24,6 +24,7 @@ from stack.benchmark.demos import (
 from stack.sim.scenario import Scenario
 from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
 from stack.benchmark.tasks import Appearance
+from perception.errors import UserError
 
 DEMO_SEED_OFFSET = 7_919_000
 
@@ -38,9 +39,9 @@ def task_of(scenario: Scenario) -> Appearance:
 def demonstration_for(scenario: Scenario, domain: str, noise: str | None = None, attempts: int = 6) -> Demonstration:
     """A 3-frame demo of the scenario's task in a different scene, seeded by the scenario."""
     if domain not in ("human", "robot"):
-        raise ValueError(f"demo domain must be 'human' or 'robot', got '{domain}'")
+        raise UserError(f"demo domain must be 'human' or 'robot', got '{domain}'")
     if noise is not None and noise not in AUGMENTATIONS:
-        raise ValueError(f"unknown noise '{noise}'; known: {', '.join(AUGMENTATIONS)}")
+        raise UserError(f"unknown noise '{noise}'; known: {', '.join(AUGMENTATIONS)}")
     camera = scenario.camera
     human_camera = dataclasses.replace(HUMAN_CAMERA, width=camera.width, height=camera.height)
     for attempt in range(attempts):
@@ -60,7 +61,7 @@ def demonstration_for(scenario: Scenario, domain: str, noise: str | None = None,
         # A robot demo carries its commanded place position (its action); a human video none.
         place_W = place_position(scene) if domain == "robot" else None
         return Demonstration(frames, domain, camera_intrinsics(demo_camera).K, camera_pose(demo_camera), place_W)
-    raise ValueError(f"no demonstration scene found for seed {scenario.seed}")
+    raise UserError(f"no demonstration scene found for seed {scenario.seed}")
 
 
 def demonstration_from_file(spec: str, domain: str | None = None) -> tuple[Demonstration, Appearance]:
@@ -68,15 +69,15 @@ def demonstration_from_file(spec: str, domain: str | None = None) -> tuple[Demon
     `domain` picks human or robot frames when the episode holds both (human first otherwise)."""
     path, separator, index_text = spec.rpartition(":")
     if not separator or not index_text.isdigit():
-        raise ValueError(f"--demo expects FILE.h5:INDEX, got '{spec}'")
+        raise UserError(f"--demo expects FILE.h5:INDEX, got '{spec}'")
     with open_dataset(path) as dataset:
         index = int(index_text)
         if index >= len(dataset):
-            raise ValueError(f"{path} has {len(dataset)} episodes; there is no index {index}")
+            raise UserError(f"{path} has {len(dataset)} episodes; there is no index {index}")
         episode = dataset.episode(index)
     stored = [d for d in ("human", "robot") if f"{d}_frames" in episode]
     if domain is not None and domain not in stored or not stored:
-        raise ValueError(f"episode {index} of {path} holds no {domain or 'human or robot'} demo (it has {stored or 'none'})")
+        raise UserError(f"episode {index} of {path} holds no {domain or 'human or robot'} demo (it has {stored or 'none'})")
     domain = domain or stored[0]
     task = episode["task_appearance"]
     appearance = Appearance(task["hue"], task["saturation"], task["value"], task["shape"])

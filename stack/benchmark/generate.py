@@ -24,6 +24,7 @@ from learned.data.dataset import SCHEMA_VERSION, merge_files, open_dataset, writ
 from perception.grid import GRID_SIZE
 from stack.benchmark.demo_dataset import DEFAULT_SPLITS, jobs_for, render_job
 from stack.benchmark.tasks import hue_distance
+from perception.errors import UserError
 
 MANIFEST = "manifest.json"
 
@@ -41,19 +42,19 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
         scenes_per_task=split.scenes_per_task if scenes_per_task is None else scenes_per_task,
     )
     if split.num_tasks < 1:
-        raise ValueError(f"--tasks must be at least 1, got {split.num_tasks}")
+        raise UserError(f"--tasks must be at least 1, got {split.num_tasks}")
     least = 1 if split.support_domain is None else 2
     if split.scenes_per_task < least:
-        raise ValueError(f"--scenes-per-task must be at least {least} in a {split.name} split, got {split.scenes_per_task}")
+        raise UserError(f"--scenes-per-task must be at least {least} in a {split.name} split, got {split.scenes_per_task}")
     if not 32 <= resolution <= 512:
-        raise ValueError(f"--resolution must lie in [32, 512] px, got {resolution}")
+        raise UserError(f"--resolution must lie in [32, 512] px, got {resolution}")
     if not 0 <= seed < 2**32:
-        raise ValueError(f"--seed must lie in [0, 2**32), got {seed}")
+        raise UserError(f"--seed must lie in [0, 2**32), got {seed}")
     if workers < 1 or chunk < 1:
-        raise ValueError(f"--workers and --chunk must be at least 1, got {workers} and {chunk}")
+        raise UserError(f"--workers and --chunk must be at least 1, got {workers} and {chunk}")
     out = Path(out)
     if out.is_dir():
-        raise ValueError(f"--out {out} is a directory; name the .h5 file to write")
+        raise UserError(f"--out {out} is a directory; name the .h5 file to write")
     file_attrs = {
         "schema_version": SCHEMA_VERSION,
         "split": split.name,
@@ -68,12 +69,12 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
             if existing.attrs == file_attrs:
                 print(f"{out} is already complete ({len(existing)} episodes)")
                 return out
-        raise ValueError(f"{out} exists with other settings; remove it or choose another --out")
+        raise UserError(f"{out} exists with other settings; remove it or choose another --out")
     parts_dir = out.with_name(out.name + ".parts")
     parts_dir.mkdir(parents=True, exist_ok=True)
     manifest = parts_dir / MANIFEST
     if manifest.is_file() and json.loads(manifest.read_text()) != file_attrs:
-        raise ValueError(f"{parts_dir} holds parts made with other settings; remove it to start over")
+        raise UserError(f"{parts_dir} holds parts made with other settings; remove it to start over")
     manifest.write_text(json.dumps(file_attrs))
 
     jobs = jobs_for(split, seed, resolution)

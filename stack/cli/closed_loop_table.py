@@ -15,6 +15,8 @@ from pathlib import Path
 from learned.config import HelpFormatter
 from learned.reporting.markdown import write_between_markers
 from stack.reporting.closed_loop_table import BEGIN, END, gather, markdown, plot
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,11 +36,11 @@ def main(argv=None) -> int:
     try:
         missing = [path for path in args.results if not path.is_file()]
         if missing:
-            raise ValueError(f"{missing[0]}: no such file (the default, results/closed_loop.jsonl, is relative "
+            raise UserError(f"{missing[0]}: no such file (the default, results/closed_loop.jsonl, is relative "
                              "to the working directory: run from the checkout, or name the files)")
         rows = gather(args.results)
-    except ValueError as error:
-        print(f"closed-loop-table: error: {error}", file=sys.stderr)
+    except UserError as error:
+        print(f"closed-loop-table: error: {one_line(error)}", file=sys.stderr)
         return 2
     write_between_markers(args.markdown, markdown(rows), BEGIN, END)
     plot(rows, args.png)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from learned.predictors.interface import GoalPredictor
 from learned.predictors.registry import make_goal_predictor
+from perception.errors import UserError
 
 
 def add_predictor_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
@@ -32,11 +33,11 @@ def predictor_options(pairs: list[str]) -> dict:
     for pair in pairs:
         name, separator, text = pair.partition("=")
         if not separator or not name.isidentifier():
-            raise ValueError(f"--predictor-option {pair!r}: expected NAME=VALUE")
+            raise UserError(f"--predictor-option {pair!r}: expected NAME=VALUE")
         try:
             options[name] = yaml.safe_load(text) if text else ""
         except yaml.YAMLError:
-            raise ValueError(f"--predictor-option {pair!r}: VALUE is not YAML") from None
+            raise UserError(f"--predictor-option {pair!r}: VALUE is not YAML") from None
     return options
 
 

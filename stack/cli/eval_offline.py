@@ -9,10 +9,12 @@ import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter
-from learned.data.dataset import DatasetError, open_dataset
+from learned.data.dataset import open_dataset
 from learned.training.evaluation import evaluate_offline
 from learned.reporting.results import OVERALL, command_line, results_document, tally_records, write_document
 from stack.cli.common import add_predictor_options, predictor_from_args, predictor_options
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,14 +38,14 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.limit is not None and args.limit < 1:
-            raise ValueError(f"--limit must be at least 1, got {args.limit}")
+            raise UserError(f"--limit must be at least 1, got {args.limit}")
         predictor = predictor_from_args(args)
         with open_dataset(args.data) as dataset:
             split = dataset.attrs["split"]
             results = evaluate_offline(predictor, dataset, args.limit, swap_demos=args.swap_demos,
                                        swap_seed=args.swap_seed)
-    except (DatasetError, ValueError) as error:
-        print(f"eval-offline: error: {error}", file=sys.stderr)
+    except UserError as error:
+        print(f"eval-offline: error: {one_line(error)}", file=sys.stderr)
         return 2
     records = [dataclasses.asdict(r) for r in results]
     overall = tally_records(records)

@@ -10,7 +10,9 @@ import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter
-from learned.data.dataset import DatasetError, open_dataset
+from learned.data.dataset import open_dataset
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -42,11 +44,14 @@ def main(argv=None) -> int:
         if args.inspect:
             return inspect(args, argv)
         if not args.split or not args.out:
-            raise ValueError("--split and --out are required (or --inspect FILE.h5)")
+            raise UserError("--split and --out are required (or --inspect FILE.h5)")
         return generate(args)
-    except (DatasetError, ValueError, OSError) as error:
-        print(f"make-demos: error: {error}", file=sys.stderr)
+    except UserError as error:
+        print(f"make-demos: error: {one_line(error)}", file=sys.stderr)
         return 2
+    except OSError as error:
+        print(f"make-demos: error: {one_line(error)}", file=sys.stderr)
+        return 1
     except RuntimeError as error:
         from stack.benchmark.generate import WorkerDied
 

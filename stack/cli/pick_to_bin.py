@@ -17,9 +17,11 @@ from stack.reporting.episodes import episodes_document
 from perception.augment import AUGMENTATIONS
 from stack.benchmark.demo_source import demonstration_for, demonstration_from_file
 from stack.sim.episode import EpisodeResult, run_episode
-from stack.sim.scenario import CameraSpec, Scenario, ScenarioError, load_scenario
+from stack.sim.scenario import CameraSpec, Scenario, load_scenario
 from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
 from stack.sim.station import DEFAULT_TIME_STEP
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -94,16 +96,16 @@ def main(argv=None) -> int:
         return 0
     try:
         if args.episodes < 1:
-            raise ValueError("--episodes must be at least 1")
+            raise UserError("--episodes must be at least 1")
         if not 0.0005 <= args.time_step <= 0.01:
-            raise ValueError("--time-step must lie in [0.0005, 0.01] s")
+            raise UserError("--time-step must lie in [0.0005, 0.01] s")
         check_outputs(args)
         predictor = predictor_from_args(args)
         fixed_scenario = load_scenario(args.scenario) if args.scenario else None
         stored_demo, stored_task = None, None
         if args.demo:
             if args.scenario or args.noise:
-                raise ValueError("--demo sets the task of sampled scenes; it does not combine with --scenario or --noise")
+                raise UserError("--demo sets the task of sampled scenes; it does not combine with --scenario or --noise")
             stored_demo, stored_task = demonstration_from_file(args.demo, args.demo_domain)
         meshcat = None
         if args.html or not args.no_meshcat:
@@ -144,9 +146,12 @@ def main(argv=None) -> int:
                 time.sleep(1.0)
     except KeyboardInterrupt:
         return 0
-    except (ScenarioError, SamplingError, ValueError, FileNotFoundError, OSError) as error:
-        print(f"pick-to-bin: error: {error}", file=sys.stderr)
+    except UserError as error:
+        print(f"pick-to-bin: error: {one_line(error)}", file=sys.stderr)
         return 2
+    except (SamplingError, OSError) as error:
+        print(f"pick-to-bin: error: {one_line(error)}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -183,7 +188,7 @@ def check_outputs(args) -> None:
         if path is None:
             continue
         if path.is_dir():
-            raise ValueError(f"{flag} {path} is a directory; name the file to write")
+            raise UserError(f"{flag} {path} is a directory; name the file to write")
         path.parent.mkdir(parents=True, exist_ok=True)
 
 

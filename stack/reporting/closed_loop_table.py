@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from learned.reporting.results import OVERALL, read_documents
+from perception.errors import UserError
 
 
 BEGIN = "<!-- closed-loop table: begin -->"
@@ -36,10 +37,10 @@ def gather(paths: list[Path]) -> dict[str, dict[str, dict]]:
         try:
             documents = read_documents(path)
         except OSError as error:
-            raise ValueError(f"{path}: {error}") from None
+            raise UserError(f"{path}: {error}") from None
         for document in documents:
             if document["kind"] != "pick-to-bin":
-                raise ValueError(f"{path}: a {document['kind']} document, not a pick-to-bin one")
+                raise UserError(f"{path}: a {document['kind']} document, not a pick-to-bin one")
             settings = document["settings"]
             label = settings["predictor"] + (f" ({settings['head']})" if settings.get("head") else "")
             rows.setdefault(label, {})[column_of(settings)] = {"summary": document["summary"][OVERALL],

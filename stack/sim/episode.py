@@ -20,6 +20,7 @@ from stack.sim.station import DEFAULT_TIME_STEP, build_station, set_initial_stat
 from stack.sim.success import RESTING_SPEED, judge_placement
 from stack.sim.timeline import build_timeline
 from stack.sim.ur5_description import ur5_joint_limits, ur5_urdf_path
+from perception.errors import UserError
 
 # Goals outside this box (world, metres) are refused before planning.
 WORKSPACE_LOWER = np.array([-0.2, -0.8, 0.0])
@@ -84,7 +85,7 @@ def run_episode(
         )
 
     if predictor.needs_demonstration and demonstration is None:
-        raise ValueError(f"predictor '{predictor.name}' needs a demonstration")
+        raise UserError(f"predictor '{predictor.name}' needs a demonstration")
     station.goal_system.set_demonstration(demonstration)
     goal_context = station.goal_system.GetMyContextFromRoot(context)
     goal_W = station.goal_system.GetOutputPort("goal_position").Eval(goal_context).copy()

@@ -21,6 +21,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from learned.predictors.interface import Demonstration, GoalPrediction, GoalPredictor, GoalQuery
 from perception.grid import GRID_SIZE
+from perception.errors import UserError
 
 GRID_CELLS = GRID_SIZE * GRID_SIZE
 
@@ -62,7 +63,7 @@ class LearnedGoalSystem(LeafSystem):
             K=self._K, X_WC=self._X_WC, demonstration=self._demonstration, **self._privileged,
         )
         if self._predictor.needs_demonstration and self._demonstration is None:
-            raise ValueError(f"predictor '{self._predictor.name}' needs a demonstration")
+            raise UserError(f"predictor '{self._predictor.name}' needs a demonstration")
         value.set_value(self._predictor.predict(query))
 
     def _prediction_of(self, context) -> GoalPrediction:

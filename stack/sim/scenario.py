@@ -16,6 +16,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load, yaml_load_typed
 
 from perception.camera_model import REALSENSE_D435_SQUARE
+from perception.errors import UserError
 
 # A joint configuration with the gripper pointing down over the near table, out of the
 # camera's view of the bins.
@@ -26,7 +27,7 @@ LOOSE_OBJECT_SHAPES = ("box", "cylinder")
 BIN_SHAPES = ("rectangular", "square", "round", "striped")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(UserError):
     """A scenario that cannot be built; the message names the offending field."""
 
 

@@ -11,6 +11,7 @@ from safetensors.torch import load_file, save_file
 
 from learned.cli.meta_eval import main as meta_eval
 from learned.cli.meta_train import train_main
+from learned.training.checkpoint import write_manifest
 from stack.cli.make_demos import main as make_demos
 
 
@@ -40,6 +41,7 @@ def test_a_checkpoint_with_non_finite_weights_is_refused(train_file, tmp_path, c
     name = next(k for k, v in weights.items() if v.is_floating_point())
     weights[name] = torch.full_like(weights[name], float("nan"))
     save_file(weights, str(run / "model.safetensors"))
+    write_manifest(run, 1)  # a broken model saved as a whole, not a corrupt file
     capsys.readouterr()
     assert meta_eval(["--checkpoint", str(run), "--data", str(train_file)]) == 2
     assert "non-finite" in _error_line(capsys)
