@@ -37,6 +37,13 @@ class CorrectorTrainConfig:
     save_every: int = option(500, "checkpoint (weights and training state) every N steps")
     validation: Path | None = option(None, "a split whose human demos measure the corrector at the end")
 
+    def __post_init__(self):
+        for name in ("iterations", "batch", "save_every"):
+            if getattr(self, name) < 1:
+                raise UserError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise UserError(f"lr must be positive, got {self.lr}")
+
 
 # What a training demo goes through: a cast, or what is no cast (nothing, pixel noise, a
 # table repainted in any colour: a saturated table alone must not pass for a cast).

@@ -39,6 +39,7 @@ def load_run(directory: Path) -> tuple[MetaModel, TrainConfig, dict]:
         raise CheckpointError(f"{directory}: unknown method '{method}' (known: {', '.join(method_names())})")
     try:
         model_fields = {k: v for k, v in config["model"].items() if k != "method"}
+        model_fields = check_mapping(method_entry(method).config_type, model_fields, "model")
         model = build_model(method, **model_fields)
         train_config = merged(TrainConfig.for_method(method), check_mapping(TrainConfig, config["train"], "train"))
     except (KeyError, TypeError, ValueError) as error:

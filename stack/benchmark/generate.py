@@ -2,7 +2,12 @@
 
 Work is cut into chunks of scenes; each worker process renders a chunk and writes it as its
 own part file (temporary file, then rename), so an interrupted run resumes from the parts
-already on disk and never leaves a half-written one. The parts are merged at the end.
+already on disk and never leaves a half-written one. Each part has its SHA-256 beside it
+(`part_NNNNNN.h5.sha256`, written before the part is renamed into place); a rerun checks every
+part against it and renders a corrupt one again. The parts are merged at the end.
+
+A lock on `OUT.lock` (an advisory lock, released by the system when its process ends, however
+it ends) keeps a second make-demos from writing the same `--out`.
 """
 
 from __future__ import annotations
@@ -11,7 +16,10 @@ import collections
 import colorsys
 import concurrent.futures
 import concurrent.futures.process
+import contextlib
 import dataclasses
+import fcntl
+import hashlib
 import json
 import multiprocessing
 import os
@@ -33,8 +41,6 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
                    resolution: int = 128, seed: int = 0, workers: int = 1, chunk: int = 8) -> Path:
     """Renders a split into `out` (HDF5), resumably; returns `out`. An `out` already complete
     with the same settings is left as it is."""
-    from tqdm import tqdm
-
     split = DEFAULT_SPLITS[split_name]
     split = dataclasses.replace(
         split,
@@ -55,6 +61,14 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
     out = Path(out)
     if out.is_dir():
         raise UserError(f"--out {out} is a directory; name the .h5 file to write")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with output_lock(out):
+        return _generate_locked(split, out, resolution, seed, workers, chunk)
+
+
+def _generate_locked(split, out: Path, resolution: int, seed: int, workers: int, chunk: int) -> Path:
+    from tqdm import tqdm
+
     file_attrs = {
         "schema_version": SCHEMA_VERSION,
         "split": split.name,
@@ -73,13 +87,18 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
     parts_dir = out.with_name(out.name + ".parts")
     parts_dir.mkdir(parents=True, exist_ok=True)
     manifest = parts_dir / MANIFEST
-    if manifest.is_file() and json.loads(manifest.read_text()) != file_attrs:
+    if manifest.is_file() and _read_json(manifest) != file_attrs:
         raise UserError(f"{parts_dir} holds parts made with other settings; remove it to start over")
     manifest.write_text(json.dumps(file_attrs))
 
     jobs = jobs_for(split, seed, resolution)
     chunks = [jobs[i : i + chunk] for i in range(0, len(jobs), chunk)]
     part_paths = [parts_dir / f"part_{k:06d}.h5" for k in range(len(chunks))]
+    for path in part_paths:
+        if path.is_file() and not part_is_intact(path):
+            print(f"{path} is corrupt (its SHA-256 differs from {path.name}.sha256, or that is missing); "
+                  f"rendering it again")
+            path.unlink()
     todo = [(chunk, path, file_attrs) for chunk, path in zip(chunks, part_paths) if not path.is_file()]
     done_scenes = len(jobs) - sum(len(chunk) for chunk, _, _ in todo)
     if done_scenes:
@@ -121,21 +140,93 @@ def render_in_workers(todo: list, workers: int, done, executor_type=None) -> Non
 def _render_all(todo: list, workers: int, done, executor_type) -> None:
     with executor_type(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(_render_chunk, item): item for item in todo}
+        finished = set()
         try:
             for future in concurrent.futures.as_completed(futures):
                 done(future.result())
+                finished.add(future)
         except concurrent.futures.process.BrokenProcessPool:
             for future in futures:
                 future.cancel()
-            raise WorkerDied("a worker process died (killed, or out of memory) while rendering; the parts "
-                             "finished so far are kept: run the same command again to resume") from None
+            unfinished = [futures[f][1].name for f in futures if f not in finished]
+            listed = ", ".join(unfinished[:4]) + (f" and {len(unfinished) - 4} more" if len(unfinished) > 4 else "")
+            raise WorkerDied(f"a worker process died (killed, or out of memory) while rendering; chunks not "
+                             f"finished: {listed}; the parts finished so far are kept: run the same command "
+                             f"again to resume") from None
 
 
 def _render_chunk(item) -> int:
+    """Renders a chunk into its part: the file under a staging name, its SHA-256 beside it,
+    then the rename that makes the part count as done."""
     chunk, path, file_attrs = item
     episodes = [episode for job in chunk for episode in render_job(job)]
-    write_episodes(path, episodes, file_attrs)
+    staged = path.with_name(path.name + ".staged")
+    write_episodes(staged, episodes, file_attrs)
+    digest_path = _digest_path(path)
+    digest_path.with_name(digest_path.name + ".tmp").write_text(_sha256(staged) + "\n")
+    os.replace(digest_path.with_name(digest_path.name + ".tmp"), digest_path)
+    os.replace(staged, path)
     return len(chunk)
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise UserError(f"{path}: corrupt JSON ({error}); remove {path.parent} to start over") from None
+
+
+def part_is_intact(path: Path) -> bool:
+    """Whether a part file matches the SHA-256 written beside it."""
+    digest_path = _digest_path(path)
+    return digest_path.is_file() and digest_path.read_text().strip() == _sha256(path)
+
+
+def _digest_path(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@contextlib.contextmanager
+def output_lock(out: Path):
+    """Holds `OUT.lock` for the block, or raises UserError naming the process holding it. The
+    lock is the system's (flock), so one left by a process that died is free again."""
+    lock_path = out.with_name(out.name + ".lock")
+    while True:
+        handle = open(lock_path, "a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            handle.close()
+            raise UserError(f"--out {out} is being written by another make-demos (pid {holder}, lock {lock_path}); "
+                            f"wait for it to finish") from None
+        # The file may have been removed by a writer that finished meanwhile: lock the current one.
+        try:
+            same = os.fstat(handle.fileno()).st_ino == os.stat(lock_path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        handle.close()
+    try:
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        yield
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            lock_path.unlink()
+        handle.close()
 
 
 def nearest_hue_margin(episode: dict) -> float:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -88,12 +90,34 @@ def html_path_for(base: Path, seed: int, episodes: int) -> Path:
     return base if episodes == 1 else base.with_name(f"{base.stem}_seed{seed}{base.suffix}")
 
 
+def _interrupt_once(signum, frame):
+    """The first Ctrl+C: KeyboardInterrupt, and the system's default for the next, which stops
+    the process at once (while the finished episodes are being written, say)."""
+    _stop_at_next_interrupt()
+    raise KeyboardInterrupt
+
+
+def _stop_at_next_interrupt() -> None:
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     if args.list_predictors:
         for name, description in builtin_goal_predictors().items():
             print(f"{name:16s} {description}")
         return 0
+    if threading.current_thread() is not threading.main_thread():
+        return _main(args, argv)
+    previous = signal.signal(signal.SIGINT, _interrupt_once)
+    try:
+        return _main(args, argv)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _main(args, argv) -> int:
     try:
         if args.episodes < 1:
             raise UserError("--episodes must be at least 1")
@@ -135,7 +159,10 @@ def main(argv=None) -> int:
                     html_path_for(args.html, scenario.seed, args.episodes).write_text(meshcat.StaticHtml())
         except KeyboardInterrupt:
             # The finished episodes still get their summary and --json; the exit code says so.
-            print(f"pick-to-bin: interrupted after {len(results)} of {args.episodes} episodes", file=sys.stderr)
+            # A second Ctrl+C meanwhile stops the process at once.
+            _stop_at_next_interrupt()
+            print(f"pick-to-bin: interrupted after {len(results)} of {args.episodes} episodes (Ctrl+C again stops "
+                  f"at once)", file=sys.stderr)
             if results:
                 _report(args, argv, predictor, stored_demo, results)
             return 130

@@ -8,6 +8,7 @@ robot over the table.
 # No `from __future__ import annotations`: yaml_load_typed reads the field types at run time.
 
 import dataclasses
+import functools
 import math
 import typing
 from pathlib import Path
@@ -219,12 +220,79 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
     check_vector("camera.depth_range", camera.depth_range, 2, positive=True)
     if camera.depth_range[0] >= camera.depth_range[1]:
         fail("field 'camera.depth_range' must be increasing")
+    check_scenario_limits(scenario, fail)  # before the pairwise overlaps, which grow as n^2
     footprints = [(f"bins[{i}]", bin_footprint(b)) for i, b in enumerate(scenario.bins)]
     footprints += [(field, object_footprint(spec)) for field, spec in loose]
     for i in range(len(footprints)):
         for j in range(i + 1, len(footprints)):
             if polygons_overlap(footprints[i][1], footprints[j][1]):
                 fail(f"'{footprints[i][0]}' overlaps '{footprints[j][0]}'")
+    check_scenario_placement(scenario, footprints, fail)
+
+
+# Upper bounds validate_scenario enforces, beside the fields they bound: past them a scene
+# exhausts memory (camera), takes hours to build (distractors) or falls through the table
+# (masses).
+MAX_CAMERA_SIDE = 1024  # pixels, camera.width and camera.height each
+MAX_DISTRACTORS = 30
+MAX_MASS = 5.0  # kg, object.mass and each distractors[i].mass
+TABLE_SIDE_RANGE = (0.5, 3.0)  # m, each of table_size; the table also holds every bin and object
+# The table's near edge, behind the UR5's base (stack/sim/scene.py places the table from it).
+TABLE_NEAR_EDGE_X = -0.25
+# Half-side of the square around the UR5's base (W's origin) that bins and objects keep off.
+ROBOT_BASE_HALF_SIDE = 0.12
+
+
+def check_scenario_limits(scenario: "Scenario", fail) -> None:
+    """validate_scenario's upper bounds: camera size and direction, distractor count, masses,
+    table size, and the initial joint angles within the URDF's limits. `fail(message)` raises."""
+    camera = scenario.camera
+    for name in ("width", "height"):
+        if getattr(camera, name) > MAX_CAMERA_SIDE:
+            fail(f"field 'camera.{name}' is {getattr(camera, name)} pixels; at most {MAX_CAMERA_SIDE}")
+    offset = np.subtract(camera.target, camera.eye)
+    if np.linalg.norm(offset[:2]) < 1e-3 * max(1.0, abs(offset[2])):
+        fail("field 'camera.target' must not lie straight below or above 'camera.eye' (nor coincide with it)")
+    if len(scenario.distractors) > MAX_DISTRACTORS:
+        fail(f"field 'distractors' holds {len(scenario.distractors)} objects; at most {MAX_DISTRACTORS}")
+    loose = [("object", scenario.object)] + [(f"distractors[{i}]", s) for i, s in enumerate(scenario.distractors)]
+    for field, spec in loose:
+        if spec.mass > MAX_MASS:
+            fail(f"field '{field}.mass' is {spec.mass:g} kg; at most {MAX_MASS:g}")
+    low, high = TABLE_SIDE_RANGE
+    for index, side in enumerate(scenario.table_size):
+        if not low <= side <= high:
+            fail(f"field 'table_size[{index}]' is {side:g} m; it must lie in [{low:g}, {high:g}]")
+    limits = ur5_position_limits()
+    for index, (angle, (name, lower, upper)) in enumerate(zip(scenario.ur5_initial_positions, limits)):
+        if not lower <= angle <= upper:
+            fail(f"field 'ur5_initial_positions[{index}]' ({name}) is {angle:g} rad; the URDF allows "
+                 f"[{lower:g}, {upper:g}]")
+
+
+def check_scenario_placement(scenario: "Scenario", footprints: list, fail) -> None:
+    """validate_scenario's placements: every footprint ((field, corners) pairs) on the table and
+    off the robot base. `fail(message)` raises."""
+    length, width = scenario.table_size
+    x_range = (TABLE_NEAR_EDGE_X, TABLE_NEAR_EDGE_X + length)
+    base = rectangle_corners(0.0, 0.0, 0.0, 2 * ROBOT_BASE_HALF_SIDE, 2 * ROBOT_BASE_HALF_SIDE)
+    for field, corners in footprints:
+        if (corners[:, 0].min() < x_range[0] or corners[:, 0].max() > x_range[1]
+                or np.abs(corners[:, 1]).max() > width / 2):
+            fail(f"'{field}' does not lie on the table (x in [{x_range[0]:g}, {x_range[1]:g}] m, "
+                 f"y in [{-width / 2:g}, {width / 2:g}] m for table_size {length:g} x {width:g})")
+        if polygons_overlap(corners, base):
+            fail(f"'{field}' lies on the robot base (keep {ROBOT_BASE_HALF_SIDE:g} m clear of x = y = 0)")
+
+
+@functools.lru_cache(maxsize=1)
+def ur5_position_limits() -> tuple[tuple[str, float, float], ...]:
+    """(joint, lower, upper) of the UR5's six joints in ur5_initial_positions' order, from the
+    URDF example-robot-data ships."""
+    from stack.sim.ur5_description import example_robot_data_share_dir, ur5_joint_limits
+
+    limits = ur5_joint_limits(example_robot_data_share_dir() / "robots/ur_description/urdf/ur5_robot.urdf")
+    return tuple((name, lower, upper) for name, (lower, upper, _) in limits.items())
 
 
 def rectangle_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:

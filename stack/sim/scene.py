@@ -24,15 +24,13 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, SpatialInertia, UnitInertia
 
-from stack.sim.scenario import BinSpec, LooseObjectSpec, Scenario
+from stack.sim.scenario import TABLE_NEAR_EDGE_X, BinSpec, LooseObjectSpec, Scenario
 from stack.sim.ur5_description import ur5_urdf_path
 
 GRIPPER_SDF = Path(__file__).resolve().parents[1] / "models" / "wsg50_gripper.sdf"
 GRIPPER_FINGER_JOINTS = ("left_finger_slider", "right_finger_slider")
 GRIPPER_OPEN_HALF_GAP = 0.05
 TABLE_THICKNESS = 0.05
-# Where the table's far edge sits relative to the robot base (robot stands at the near edge).
-TABLE_NEAR_EDGE_X = -0.25
 _FRICTION = CoulombFriction(static_friction=1.0, dynamic_friction=1.0)
 # The package's collision meshes act as convex hulls, which overlap or nearly touch at
 # ordinary poses where the real, rounded links are clear: the wrist links among themselves,
