@@ -640,7 +640,6 @@ def test_a_second_ctrl_c_while_the_finished_episodes_are_written_stops_at_once(c
         calls.append(1)
         if len(calls) == 2:
             os.kill(os.getpid(), signal.SIGINT)
-            signal.pause() if False else None
         return finished
 
     monkeypatch.setattr(cli, "run_episode", episode)

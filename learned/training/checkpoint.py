@@ -80,11 +80,12 @@ def save_checkpoint(directory: Path, config: dict, model: torch.nn.Module, optim
         _json_writer(manifest)(pending)
         _fsync(pending)
         os.replace(pending, directory / PENDING_MANIFEST_FILE)  # the commit
-    except OSError as error:
+    except (OSError, SafetensorError) as error:  # safetensors reports a failed write as its own error
         for path in written:
             path.unlink(missing_ok=True)
-        raise CheckpointError(f"{directory}: cannot write the checkpoint of step {step} "
-                              f"({error.strerror or error}); the files already there are unchanged") from None
+        reason = getattr(error, "strerror", None) or str(error)
+        raise CheckpointError(f"{directory}: cannot write the checkpoint of step {step} ({reason}); the files "
+                              f"already there are unchanged") from None
     try:
         _complete(directory, manifest)
     except OSError as error:
