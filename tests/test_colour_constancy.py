@@ -58,6 +58,7 @@ def test_train_colour_corrector_writes_a_loadable_checkpoint_and_reports_errors(
     frames = torch.rand(2, 3, 3, 48, 48)
     gain, offset = corrector(frames)
     assert gain.shape == offset.shape == (2, 3) and bool((gain > 0).all())
+    (out / "manifest.json").unlink()  # a format-1 checkpoint, which carries none
     (out / "config.json").write_text(json.dumps({"format_version": 1, "kind": "mlma-daml++"}))
     with pytest.raises(CheckpointError, match="not a colour corrector"):
         load_corrector(out)

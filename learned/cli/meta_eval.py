@@ -90,6 +90,9 @@ def main(argv=None) -> int:
     except UserError as error:
         print(f"meta-eval: error: {one_line(error)}", file=sys.stderr)
         return 2
+    except OSError as error:
+        print(f"meta-eval: error: {one_line(error)}", file=sys.stderr)
+        return 1
     print(json.dumps({key: value for key, value in summary.items() if key != "records"}))
     if args.json:
         write_document(evaluation_document(summary, command_line("meta-eval", argv), config.limit), args.json)

@@ -138,7 +138,7 @@ def train_main(argv=None) -> int:
     except UserError as error:
         print(f"meta-train: error: {one_line(error)}", file=sys.stderr)
         return 2
-    except TrainingDiverged as error:
+    except (TrainingDiverged, OSError) as error:
         print(f"meta-train: error: {one_line(error)}", file=sys.stderr)
         return 1
 

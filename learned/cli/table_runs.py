@@ -56,6 +56,9 @@ def main(argv=None) -> int:
     except UserError as error:
         print(f"table-runs: error: {one_line(error)}", file=sys.stderr)
         return 2
+    except OSError as error:
+        print(f"table-runs: error: {one_line(error)}", file=sys.stderr)
+        return 1
     plan = TablePlan(args.runs, list(args.train), args.val, args.val_robot, args.test1, args.test2, args.test3,
                      list(args.config), args.train_config)
     return run_table(plan, rows, args.seeds, args.jobs)

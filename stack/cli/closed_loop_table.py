@@ -42,6 +42,9 @@ def main(argv=None) -> int:
     except UserError as error:
         print(f"closed-loop-table: error: {one_line(error)}", file=sys.stderr)
         return 2
+    except OSError as error:
+        print(f"closed-loop-table: error: {one_line(error)}", file=sys.stderr)
+        return 1
     write_between_markers(args.markdown, markdown(rows), BEGIN, END)
     plot(rows, args.png)
     print(f"wrote {len(rows)} rows to {args.markdown} and {args.png}")

@@ -47,6 +47,9 @@ def main(argv=None) -> int:
     except UserError as error:
         print(f"eval-offline: error: {one_line(error)}", file=sys.stderr)
         return 2
+    except OSError as error:
+        print(f"eval-offline: error: {one_line(error)}", file=sys.stderr)
+        return 1
     records = [dataclasses.asdict(r) for r in results]
     overall = tally_records(records)
     low, high = overall["ci95"]
