@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter
-from learned.data.dataset import DatasetError
+from perception.errors import UserError
 
 DEFAULT_RECORD = Path("results/battery.jsonl")
 MARKERS = ("<!-- floor-battery tables: begin -->", "<!-- floor-battery tables: end -->")
@@ -41,15 +41,15 @@ def main(argv=None) -> int:
 
     try:
         if args.limit is not None and args.limit < 1:
-            raise ValueError(f"--limit must be at least 1, got {args.limit}")
+            raise UserError(f"--limit must be at least 1, got {args.limit}")
         train = {}
         for item in args.train:
             track, separator, path = item.partition("=")
             if not separator or track not in ("paper", "conjunction"):
-                raise ValueError(f"--train expects TRACK=TRAIN.h5 with TRACK paper or conjunction, got '{item}'")
+                raise UserError(f"--train expects TRACK=TRAIN.h5 with TRACK paper or conjunction, got '{item}'")
             train[track] = Path(path)
         if not args.data and not args.table and not args.markdown:
-            raise ValueError("give --data SPLIT.h5 ... to score, or --table / --markdown for the record's tables")
+            raise UserError("give --data SPLIT.h5 ... to score, or --table / --markdown for the record's tables")
         for data in args.data or []:
             from learned.data.dataset import open_dataset
 
@@ -72,9 +72,12 @@ def main(argv=None) -> int:
 
                 block = f"{MARKERS[0]}\n{tables}\n{MARKERS[1]}"
                 write_between_markers(args.markdown, block, *MARKERS)
-    except (DatasetError, ValueError, FileNotFoundError) as error:
+    except UserError as error:
         print(f"floor-battery: error: {error}", file=sys.stderr)
         return 2
+    except OSError as error:
+        print(f"floor-battery: error: {error}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -13,6 +13,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from perception.errors import UserError
+
 SCHEMA_VERSION = 2
 # Versions this code reads: 1 (paper track only, no patterns or object fields; read as the
 # paper track with plain bins) and 2.
@@ -49,7 +51,7 @@ _VERSION_2_FIELDS = ("bins_pattern", "object_pose", "object_size", "object_rgba"
 _VERSION_2_ATTRS = ("track",)
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError):
     """A dataset file that cannot be used; the message names the file and the field."""
 
 

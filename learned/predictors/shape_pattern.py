@@ -7,6 +7,7 @@ import numpy as np
 
 from learned.predictors.interface import GoalPrediction, GoalPredictor, GoalQuery
 from perception.calibration import CameraCalibration
+from perception.errors import UserError
 from perception.grid import BIN_TOP_HEIGHT
 from perception.shape_pattern import shape_pattern_pixel
 
@@ -19,7 +20,7 @@ class ShapePatternPredictor(GoalPredictor):
 
     def predict(self, query: GoalQuery) -> GoalPrediction:
         if query.demonstration is None:
-            raise ValueError("shape-pattern needs a demonstration")
+            raise UserError("shape-pattern needs a demonstration")
         height, width = query.rgb.shape[:2]
         calibration = CameraCalibration(query.K, query.X_WC, width, height)
         pixel = shape_pattern_pixel(query.demonstration.frames, query.rgb)

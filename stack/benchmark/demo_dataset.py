@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 
 from perception.augment import augment, augmentation_of_test2_copy
+from perception.errors import UserError
 from perception.grid import GRID_SIZE, world_to_cell
 from stack.sim.camera import camera_calibration, camera_intrinsics, camera_pose
 from stack.benchmark.demos import (
@@ -70,10 +71,10 @@ TRACK_SPLITS = {"paper": DEFAULT_SPLITS, "conjunction": CONJUNCTION_SPLITS}
 def split_spec(track: str, split: str) -> SplitSpec:
     """The split of a track; ValueError naming the option when the pair does not exist."""
     if track not in TRACK_SPLITS:
-        raise ValueError(f"--track must be one of {', '.join(TRACK_SPLITS)}, got '{track}'")
+        raise UserError(f"--track must be one of {', '.join(TRACK_SPLITS)}, got '{track}'")
     splits = TRACK_SPLITS[track]
     if split not in splits:
-        raise ValueError(f"--split {split} does not exist on the {track} track (its splits: {', '.join(splits)})")
+        raise UserError(f"--split {split} does not exist on the {track} track (its splits: {', '.join(splits)})")
     return splits[split]
 
 

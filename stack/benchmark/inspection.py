@@ -21,6 +21,8 @@ import itertools
 
 import numpy as np
 
+from perception.errors import UserError
+
 from stack.benchmark.tasks import hue_distance
 
 HUE_BUCKETS = 20
@@ -73,7 +75,7 @@ def targetness_check(dataset) -> dict:
 
     scenes = scene_bins(dataset)
     if not scenes:
-        raise ValueError(f"{dataset.path}: no scenes to check")
+        raise UserError(f"{dataset.path}: no scenes to check")
     fit = [s for s in scenes if s[0] % 2 == 0]
     held = [s for s in scenes if s[0] % 2 == 1] or fit
     chance = float(np.mean([1.0 / len(bins) for _, _, bins in held]))

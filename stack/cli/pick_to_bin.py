@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -19,9 +21,11 @@ from stack.benchmark.demo_source import demonstration_for, demonstration_from_fi
 from stack.reporting.shown_frames import shown_frames_path
 from stack.sim.episode import EpisodeResult, run_episode
 from stack.sim.meshcat_view import LAYERS, set_layer_visible
-from stack.sim.scenario import CameraSpec, Scenario, ScenarioError, load_scenario
+from stack.sim.scenario import CameraSpec, Scenario, load_scenario
 from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
 from stack.sim.station import DEFAULT_TIME_STEP
+from learned.cli.messages import one_line
+from perception.errors import UserError
 
 # Meshcat's view: from the robot's right, over the bins' side of the table.
 MESHCAT_CAMERA_EYE = [1.15, -0.8, 0.8]
@@ -96,17 +100,39 @@ def html_path_for(base: Path, seed: int, episodes: int) -> Path:
     return base if episodes == 1 else base.with_name(f"{base.stem}_seed{seed}{base.suffix}")
 
 
+def _interrupt_once(signum, frame):
+    """The first Ctrl+C: KeyboardInterrupt, and the system's default for the next, which stops
+    the process at once (while the finished episodes are being written, say)."""
+    _stop_at_next_interrupt()
+    raise KeyboardInterrupt
+
+
+def _stop_at_next_interrupt() -> None:
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     if args.list_predictors:
         for name, description in builtin_goal_predictors().items():
             print(f"{name:16s} {description}")
         return 0
+    if threading.current_thread() is not threading.main_thread():
+        return _main(args, argv)
+    previous = signal.signal(signal.SIGINT, _interrupt_once)
+    try:
+        return _main(args, argv)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _main(args, argv) -> int:
     try:
         if args.episodes < 1:
-            raise ValueError("--episodes must be at least 1")
+            raise UserError("--episodes must be at least 1")
         if not 0.0005 <= args.time_step <= 0.01:
-            raise ValueError("--time-step must lie in [0.0005, 0.01] s")
+            raise UserError("--time-step must lie in [0.0005, 0.01] s")
         check_outputs(args)
         if args.hide_layer and args.no_meshcat and not args.html:
             raise ValueError("--hide-layer needs Meshcat: give --html, or leave out --no-meshcat")
@@ -115,7 +141,7 @@ def main(argv=None) -> int:
         stored_demo, stored_task = None, None
         if args.demo:
             if args.scenario or args.noise:
-                raise ValueError("--demo sets the task of sampled scenes; it does not combine with --scenario or --noise")
+                raise UserError("--demo sets the task of sampled scenes; it does not combine with --scenario or --noise")
             stored_demo, stored_task = demonstration_from_file(args.demo, args.demo_domain)
         meshcat = None
         if args.html or not args.no_meshcat:
@@ -152,7 +178,10 @@ def main(argv=None) -> int:
                           flush=True)
         except KeyboardInterrupt:
             # The finished episodes still get their summary and --json; the exit code says so.
-            print(f"pick-to-bin: interrupted after {len(results)} of {args.episodes} episodes", file=sys.stderr)
+            # A second Ctrl+C meanwhile stops the process at once.
+            _stop_at_next_interrupt()
+            print(f"pick-to-bin: interrupted after {len(results)} of {args.episodes} episodes (Ctrl+C again stops "
+                  f"at once)", file=sys.stderr)
             if results:
                 _report(args, argv, predictor, stored_demo, results)
             return 130
@@ -163,9 +192,12 @@ def main(argv=None) -> int:
                 time.sleep(1.0)
     except KeyboardInterrupt:
         return 0
-    except (ScenarioError, SamplingError, ValueError, FileNotFoundError, OSError) as error:
-        print(f"pick-to-bin: error: {error}", file=sys.stderr)
+    except UserError as error:
+        print(f"pick-to-bin: error: {one_line(error)}", file=sys.stderr)
         return 2
+    except (SamplingError, OSError) as error:
+        print(f"pick-to-bin: error: {one_line(error)}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -202,7 +234,7 @@ def check_outputs(args) -> None:
         if path is None:
             continue
         if path.is_dir():
-            raise ValueError(f"{flag} {path} is a directory; name the file to write")
+            raise UserError(f"{flag} {path} is a directory; name the file to write")
         path.parent.mkdir(parents=True, exist_ok=True)
 
 

@@ -25,15 +25,13 @@ from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import CoulombFriction, MultibodyPlant
 from pydrake.multibody.tree import JointActuatorIndex, ModelInstanceIndex, SpatialInertia, UnitInertia
 
-from stack.sim.scenario import POLYGON_SIDES, BinSpec, LooseObjectSpec, Scenario, polygon_corners_B
+from stack.sim.scenario import POLYGON_SIDES, TABLE_NEAR_EDGE_X, BinSpec, LooseObjectSpec, Scenario, polygon_corners_B
 from stack.sim.ur5_description import ur5_urdf_path
 
 GRIPPER_SDF = Path(__file__).resolve().parents[1] / "models" / "wsg50_gripper.sdf"
 GRIPPER_FINGER_JOINTS = ("left_finger_slider", "right_finger_slider")
 GRIPPER_OPEN_HALF_GAP = 0.05
 TABLE_THICKNESS = 0.05
-# Where the table's far edge sits relative to the robot base (robot stands at the near edge).
-TABLE_NEAR_EDGE_X = -0.25
 PATTERN_RGBA = [0.96, 0.96, 0.96, 1.0]
 PATTERN_THICKNESS = 0.002
 _FRICTION = CoulombFriction(static_friction=1.0, dynamic_friction=1.0)
