@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from learned.predictors.interface import GoalQuery
+from learned.predictors.interface import PrivilegedGoalQuery
 from learned.predictors.registry import make_goal_predictor
 from perception.camera_model import look_at
 
@@ -13,7 +13,7 @@ from perception.camera_model import look_at
 def _query(bins=((0.4, -0.2, 0.08), (0.5, 0.2, 0.08), (0.3, 0.0, 0.08))) -> GoalQuery:
     K = np.array([[60.0, 0, 31.5], [0, 60.0, 31.5], [0, 0, 1]])
     X_WC = look_at(np.array([-0.1, 0.0, 0.9]), np.array([0.4, 0.0, 0.0]))
-    return GoalQuery(rgb=np.zeros((64, 64, 3), np.uint8), depth=np.zeros((64, 64), np.float32), K=K,
+    return PrivilegedGoalQuery(rgb=np.zeros((64, 64, 3), np.uint8), depth=np.zeros((64, 64), np.float32), K=K,
                      X_WC=np.asarray(X_WC), privileged_target_W=np.array(bins[0]),
                      privileged_bin_centres_W=np.array(bins))
 

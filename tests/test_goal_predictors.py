@@ -1,15 +1,16 @@
+import dataclasses
 import sys
 import types
 
 import numpy as np
 import pytest
 
-from learned.predictors.interface import GoalPrediction, GoalPredictor, GoalQuery
+from learned.predictors.interface import GoalPrediction, GoalPredictor, GoalQuery, PrivilegedGoalQuery
 from learned.predictors.registry import available_goal_predictors, make_goal_predictor
 
 
 def _query(**kwargs):
-    return GoalQuery(
+    return PrivilegedGoalQuery(
         rgb=np.zeros((8, 8, 3), np.uint8), depth=np.zeros((8, 8), np.float32), K=np.eye(3),
         X_WC=np.eye(4), **kwargs,
     )
@@ -39,8 +40,8 @@ def test_oracle_cell_gives_the_centre_of_the_targets_grid_cell():
     X_WC = np.eye(4)
     X_WC[:3, :3] = np.diag([1.0, -1.0, -1.0])
     X_WC[:3, 3] = [0.5, 0.0, 1.0]
-    query = GoalQuery(np.zeros((64, 64, 3), np.uint8), np.zeros((64, 64), np.float32), K, X_WC,
-                      privileged_target_W=np.array([0.52, 0.03, 0.08]))
+    query = PrivilegedGoalQuery(np.zeros((64, 64, 3), np.uint8), np.zeros((64, 64), np.float32), K, X_WC,
+                                privileged_target_W=np.array([0.52, 0.03, 0.08]))
     position = make_goal_predictor("oracle-cell").predict(query).position_W
     # The target projects into cell (3, 4), right of and above the image centre. That cell's
     # centre pixel is 3.5 px right and 4.5 px above the principal point (pixel centres at integers).
@@ -95,3 +96,37 @@ def test_a_predictor_added_at_run_time_is_listed_and_built():
 def test_query_shapes_are_checked():
     with pytest.raises(ValueError, match="rgb"):
         GoalQuery(rgb=np.zeros((8, 8), np.uint8), depth=np.zeros((8, 8)), K=np.eye(3), X_WC=np.eye(4))
+
+
+def test_a_predictor_without_the_declaration_cannot_read_the_true_target(scenario_seed0):
+    """The station passes scene truth only to a predictor declaring needs_privileged_scene."""
+    from learned.predictors.interface import make_goal_query
+    from stack.sim.station import build_station, set_initial_state
+
+    seen = {}
+
+    class Curious(GoalPredictor):
+        def predict(self, query):
+            seen["type"] = type(query)
+            seen["fields"] = {f.name for f in dataclasses.fields(query)}
+            return GoalPrediction(np.array([0.45, 0.0, 0.08]), head="curious")
+
+    class Declared(Curious):
+        needs_privileged_scene = True
+
+    for predictor, privileged in ((Curious(), False), (Declared(), True)):
+        station = build_station(scenario_seed0, predictor=predictor)
+        context = station.diagram.CreateDefaultContext()
+        set_initial_state(station, context, scenario_seed0)
+        station.goal_system.GetOutputPort("goal_position").Eval(station.goal_system.GetMyContextFromRoot(context))
+        assert ("privileged_target_W" in seen["fields"]) == privileged
+        assert (seen["type"] is PrivilegedGoalQuery) == privileged
+    plain = make_goal_query(Curious(), {"privileged_target_W": np.zeros(3)}, rgb=np.zeros((8, 8, 3), np.uint8),
+                            depth=np.zeros((8, 8), np.float32), K=np.eye(3), X_WC=np.eye(4))
+    assert not hasattr(plain, "privileged_target_W")
+    with pytest.raises(ValueError, match="privileged"):
+        make_goal_predictor("oracle").predict(plain)
+    for name in ("oracle", "oracle-cell", "random", "bin-centroid"):
+        assert make_goal_predictor(name).needs_privileged_scene
+    for name in ("color-match", "hue-histogram", "random-cell"):
+        assert not make_goal_predictor(name).needs_privileged_scene

@@ -17,8 +17,10 @@ from perception.grid import BIN_TOP_HEIGHT, cell_to_world, world_to_cell
 class OraclePredictor(GoalPredictor):
     """Returns the true target: the upper bound the learned predictors are measured against."""
 
+    needs_privileged_scene = True
+
     def predict(self, query: GoalQuery) -> GoalPrediction:
-        if query.privileged_target_W is None:
+        if getattr(query, "privileged_target_W", None) is None:
             raise ValueError("the oracle needs the privileged target; this query has none")
         return GoalPrediction(np.asarray(query.privileged_target_W, dtype=float), head="oracle")
 
@@ -27,6 +29,8 @@ class OracleCellPredictor(GoalPredictor):
     """T(cell of the true target): the best a grid head read by Eq. 11 (P = T(argmax cell)) can
     do, since a cell's centre may lie more than 8 cm from a bin centre inside it. A head read at
     its peak centroid (C-peak) is not bound by it."""
+
+    needs_privileged_scene = True
 
     def __init__(self, grid_size: int = 8):
         self.grid_size = grid_size
@@ -42,11 +46,13 @@ class OracleCellPredictor(GoalPredictor):
 class RandomBinPredictor(GoalPredictor):
     """Picks one of the scene's bins uniformly: chance level (1 / number of bins)."""
 
+    needs_privileged_scene = True
+
     def __init__(self, seed: int = 0):
         self._rng = np.random.default_rng(seed)
 
     def predict(self, query: GoalQuery) -> GoalPrediction:
-        if query.privileged_bin_centres_W is None or len(query.privileged_bin_centres_W) == 0:
+        if getattr(query, "privileged_bin_centres_W", None) is None or len(query.privileged_bin_centres_W) == 0:
             raise ValueError("the random baseline needs the bin centres; this query has none")
         index = int(self._rng.integers(len(query.privileged_bin_centres_W)))
         return GoalPrediction(np.asarray(query.privileged_bin_centres_W[index], dtype=float), head="random")

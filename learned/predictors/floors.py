@@ -45,8 +45,10 @@ class ConstantPredictor(GoalPredictor):
 class BinCentroidPredictor(GoalPredictor):
     """The centroid of the scene's bin centres (privileged): inside no bin, as a rule."""
 
+    needs_privileged_scene = True
+
     def predict(self, query: GoalQuery) -> GoalPrediction:
-        if query.privileged_bin_centres_W is None or len(query.privileged_bin_centres_W) == 0:
+        if getattr(query, "privileged_bin_centres_W", None) is None or len(query.privileged_bin_centres_W) == 0:
             raise ValueError("bin-centroid needs the bin centres; this query has none")
         return GoalPrediction(np.mean(np.asarray(query.privileged_bin_centres_W, dtype=float), axis=0),
                               head="bin-centroid")

@@ -2,8 +2,10 @@
 methods and outside code can all import it; the names are in `learned.predictors.registry`).
 
 A predictor sees what a robot would: the robot camera's first colour and depth frame, its
-calibration, and (for the learned methods) the demonstration. `oracle` and `random` also read
-scene facts marked as privileged, which a real robot would not have.
+calibration, and (for the learned methods) the demonstration. Scene truth, which a real robot
+would not have, reaches only a predictor that declares it needs it (`needs_privileged_scene`:
+the oracle, the random bin, the bin centroid): its query is a `PrivilegedGoalQuery`. Every
+other predictor's query is a plain `GoalQuery`, which has no field that holds it.
 """
 
 from __future__ import annotations
@@ -38,9 +40,6 @@ class GoalQuery:
     K: np.ndarray  # 3 x 3 intrinsics of the robot camera
     X_WC: np.ndarray  # 4 x 4 pose of the robot camera in the world
     demonstration: Demonstration | None = None
-    # Privileged scene facts, for the oracle and random baselines only.
-    privileged_target_W: np.ndarray | None = None
-    privileged_bin_centres_W: np.ndarray | None = None
 
     def __post_init__(self):
         if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:
@@ -49,6 +48,22 @@ class GoalQuery:
             raise ValueError(f"depth must be {self.rgb.shape[:2]}, got {self.depth.shape}")
         if np.shape(self.K) != (3, 3) or np.shape(self.X_WC) != (4, 4):
             raise ValueError("K must be 3 x 3 and X_WC 4 x 4")
+
+
+@dataclasses.dataclass
+class PrivilegedGoalQuery(GoalQuery):
+    """A query with scene truth, given only to predictors with `needs_privileged_scene`."""
+
+    privileged_target_W: np.ndarray | None = None
+    privileged_bin_centres_W: np.ndarray | None = None
+
+
+def make_goal_query(predictor: "GoalPredictor", privileged: dict | None = None, **fields) -> GoalQuery:
+    """The query `predictor` may see: with `privileged` (privileged_target_W,
+    privileged_bin_centres_W) only if it declares `needs_privileged_scene`."""
+    if getattr(predictor, "needs_privileged_scene", False):
+        return PrivilegedGoalQuery(**fields, **(privileged or {}))
+    return GoalQuery(**fields)
 
 
 @dataclasses.dataclass
@@ -61,6 +76,8 @@ class GoalPrediction:
 class GoalPredictor(abc.ABC):
     name: str = "unnamed"  # set by the registry when it builds one
     needs_demonstration: bool = False
+    # True only for baselines that read scene truth (PrivilegedGoalQuery's fields).
+    needs_privileged_scene: bool = False
 
     def adapt(self, demonstration) -> None:
         """Adapts to one demonstration; methods without adaptation ignore it."""

@@ -9,7 +9,7 @@ import numpy as np
 
 from learned.config import option
 from learned.data.dataset import DemoDataset
-from learned.predictors.interface import Demonstration, GoalPredictor, GoalQuery
+from learned.predictors.interface import Demonstration, GoalPredictor, GoalQuery, make_goal_query
 
 SUCCESS_RADIUS = 0.08
 SUPPORT_DOMAIN = {"train": "human", "test1": "human", "test2": "human", "test3": "robot"}
@@ -102,9 +102,15 @@ class PairResult:
     query_task_id: int = -1  # the support's task unless the demos are swapped
 
 
-def query_for_pair(support: dict, query: dict, domain: str) -> GoalQuery:
+def query_for_pair(support: dict, query: dict, domain: str, predictor: GoalPredictor | None = None) -> GoalQuery:
+    """The query of one pair, with the scene truth only for a predictor that declares it."""
     frames = support[f"{domain}_frames"]
-    return GoalQuery(
+    return make_goal_query(
+        predictor,
+        privileged={
+            "privileged_target_W": query["target_centre_W"],
+            "privileged_bin_centres_W": np.column_stack([query["bins_pose"][:, :2], query["bins_size"][:, 2]]),
+        },
         rgb=query["query_frame"],
         depth=np.zeros(query["query_frame"].shape[:2], np.float32),
         K=query["robot_camera_K"],
@@ -113,8 +119,6 @@ def query_for_pair(support: dict, query: dict, domain: str) -> GoalQuery:
             frames, domain, support.get(f"{domain}_camera_K"), support.get(f"{domain}_camera_X_WC"),
             place_W=support["place_W"] if domain == "robot" else None,
         ),
-        privileged_target_W=query["target_centre_W"],
-        privileged_bin_centres_W=np.column_stack([query["bins_pose"][:, :2], query["bins_size"][:, 2]]),
     )
 
 
@@ -130,7 +134,7 @@ def evaluate_offline(predictor: GoalPredictor, dataset: DemoDataset, limit: int 
     results = []
     for support_index, query_index in pairs:
         support, query = dataset.episode(support_index), dataset.episode(query_index)
-        prediction = predictor.predict(query_for_pair(support, query, domain))
+        prediction = predictor.predict(query_for_pair(support, query, domain, predictor))
         predicted = np.asarray(prediction.position_W, dtype=float)
         error = float(np.linalg.norm(predicted[:2] - query["target_centre_W"][:2])) if np.all(np.isfinite(predicted)) else float("inf")
         results.append(

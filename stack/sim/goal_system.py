@@ -19,7 +19,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from learned.predictors.interface import Demonstration, GoalPrediction, GoalPredictor, GoalQuery
+from learned.predictors.interface import Demonstration, GoalPrediction, GoalPredictor, make_goal_query
 from perception.grid import GRID_SIZE
 
 GRID_CELLS = GRID_SIZE * GRID_SIZE
@@ -30,7 +30,7 @@ class LearnedGoalSystem(LeafSystem):
         super().__init__()
         self._predictor = predictor
         self._K, self._X_WC = np.asarray(K), np.asarray(X_WC)
-        # Scene facts that only the oracle and random baselines read.
+        # Scene truth, passed on only to a predictor that declares needs_privileged_scene.
         self._privileged = privileged or {}
         self._demonstration: Demonstration | None = None
         self._rgb = self.DeclareAbstractInputPort("robot_camera_rgb", AbstractValue.Make(ImageRgba8U()))
@@ -56,10 +56,11 @@ class LearnedGoalSystem(LeafSystem):
     def _calc_prediction(self, context, value) -> None:
         rgba = self._rgb.Eval(context)
         depth = self._depth.Eval(context)
-        query = GoalQuery(
+        query = make_goal_query(
+            self._predictor, self._privileged,
             rgb=np.ascontiguousarray(np.array(rgba.data)[:, :, :3], dtype=np.uint8),
             depth=np.array(depth.data)[:, :, 0].astype(np.float32),
-            K=self._K, X_WC=self._X_WC, demonstration=self._demonstration, **self._privileged,
+            K=self._K, X_WC=self._X_WC, demonstration=self._demonstration,
         )
         if self._predictor.needs_demonstration and self._demonstration is None:
             raise ValueError(f"predictor '{self._predictor.name}' needs a demonstration")
