@@ -12,7 +12,6 @@ from pydrake.math import RigidTransform
 
 from planner.collision import check_trajectory_collision_free, check_trajectory_limits
 from planner.grasp import (
-    grasp_height,
     grasp_pose,
     grasp_yaw_candidates,
     gripper_yaw,
@@ -32,6 +31,9 @@ class PickPlaceRequest:
     object_height: float
     object_yaw: float
     goal_W: np.ndarray  # the place target: centre of the target bin's top (rim plane)
+    # Grasps (X_WG) to try in turn, e.g. chosen from the object's points; by default, the box's
+    # face pairs from object_yaw.
+    grasps: list[RigidTransform] | None = None
 
 
 @dataclasses.dataclass
@@ -94,12 +96,17 @@ def plan_pick_and_place(
         return failed(PlanFailure("invalid_goal", f"goal must be 3 finite numbers, got {request.goal_W}"))
     q_start = np.asarray(request.q_start, dtype=float)
 
-    # Grasp: try the box's face pairs, the one needing least wrist turn first.
+    # Grasp: the request's grasps in turn, or the box's face pairs, least wrist turn first.
     start = time.perf_counter()
     preferred_yaw = gripper_yaw(approach_world.tcp_pose(q_start).rotation())
-    grasp_failure = None
-    for yaw in grasp_yaw_candidates(request.object_yaw, preferred_yaw):
-        X_WGrasp = grasp_pose(request.X_WO, request.object_height, yaw)
+    grasp_failure = PlanFailure("unreachable", "no grasp to try")
+    if request.grasps is not None:
+        candidates = list(request.grasps)
+    else:
+        candidates = [grasp_pose(request.X_WO, request.object_height, yaw)
+                      for yaw in grasp_yaw_candidates(request.object_yaw, preferred_yaw)]
+    for X_WGrasp in candidates:
+        yaw = gripper_yaw(X_WGrasp.rotation())
         X_WPregrasp = offset_up(X_WGrasp, options.pregrasp_height)
         q_pregrasp, grasp_failure = solve_ik(
             approach_world, X_WPregrasp, q_start, options.ik,
@@ -121,7 +128,7 @@ def plan_pick_and_place(
     timings["carry_world"] += time.perf_counter() - start
 
     # Place: the held object's bottom release_clearance above the goal plane, yaw free.
-    object_bottom_below_tcp = grasp_height(request.object_height)
+    object_bottom_below_tcp = X_WGrasp.translation()[2] - (request.X_WO.translation()[2] - request.object_height / 2)
     X_WPlace = RigidTransform(
         top_down_rotation(yaw),
         goal_W + [0.0, 0.0, options.release_clearance + object_bottom_below_tcp],

@@ -1,21 +1,31 @@
-"""One pick-to-bin episode: look, predict the goal, plan, execute physically, judge."""
+"""One pick-to-bin episode: look, predict the goal, perceive, plan, execute physically, judge.
+
+State "perceived" (the default) plans from what the robot camera sees: the object to pick found
+by its description, a grasp chosen from its points, obstacles from the cloud. State "privileged"
+plans from the scenario's exact geometry: the ablation that bounds what perception costs.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from learned.predictors.interface import Demonstration, GoalPredictor
-from planner.pick_place import PickPlaceOptions
 from perception.grid import GRID_SIZE
+from perception.objects import yaw_error
+from planner.cloud_grasp import sample_grasps
+from planner.grasp import gripper_yaw
+from planner.pick_place import PickPlaceOptions
 from stack.sim.camera import camera_calibration
 from stack.sim.meshcat_view import draw_goal, draw_heatmap, draw_plan
-from stack.sim.planning_worlds import plan_in_scene, planner_limits
+from stack.sim.planning_worlds import PerceivedScene, plan_in_scene, planner_limits
+from stack.sim.robot_filter import robot_self_filter
 from stack.reporting.joint_plots import plot_joint_trajectories
-from stack.sim.scenario import Scenario
+from stack.sim.scenario import LooseObjectSpec, Scenario
 from stack.sim.station import DEFAULT_TIME_STEP, build_station, set_initial_state
 from stack.sim.success import RESTING_SPEED, judge_placement
 from stack.sim.timeline import build_timeline
@@ -25,6 +35,9 @@ from stack.sim.ur5_description import ur5_joint_limits, ur5_urdf_path
 WORKSPACE_LOWER = np.array([-0.2, -0.8, 0.0])
 WORKSPACE_UPPER = np.array([0.9, 0.8, 0.4])
 MAX_EXTRA_SETTLE_TIME = 2.0
+STATES = ("perceived", "privileged")
+# The planner tries at most this many of the grasps chosen from the cloud, best first.
+MAX_GRASPS_TRIED = 8
 
 
 @dataclasses.dataclass
@@ -40,6 +53,12 @@ class EpisodeResult:
     simulated_time_s: float
     simulation_wall_time_s: float
     wall_time_s: float
+    state: str = "privileged"
+    # Perceived state: the estimated object's error against the plant's true pose (centre, cm;
+    # yaw modulo the object's symmetry, degrees; None for a cylinder), and perception's time.
+    object_position_error_cm: float | None = None
+    object_yaw_error_deg: float | None = None
+    perception_time_s: float | None = None
 
     @property
     def real_time_factor(self) -> float:
@@ -67,12 +86,20 @@ def run_episode(
     options: PickPlaceOptions = PickPlaceOptions(),
     demonstration: Demonstration | None = None,
     plot_path=None,
+    state: str = "perceived",
+    actual: Scenario | None = None,
 ) -> EpisodeResult:
+    """`actual`, when given, is the scene the plant holds, where `scenario` is what the robot is
+    told (a test of a scenario that is wrong about where the object stands)."""
+    if state not in STATES:
+        raise ValueError(f"state must be one of {STATES}, got '{state}'")
     wall_start = time.perf_counter()
-    station = build_station(scenario, meshcat, time_step, predictor)
+    actual = actual or scenario
+    station = build_station(actual, meshcat, time_step, predictor)
     context = station.diagram.CreateDefaultContext()
-    set_initial_state(station, context, scenario)
+    set_initial_state(station, context, actual)
     target_W = np.array([scenario.target.x, scenario.target.y, scenario.target.height])
+    perception_record = {}
 
     def finish(goal, success, reason, planning=0.0, setup=0.0, simulated=0.0, sim_wall=0.0):
         return EpisodeResult(
@@ -81,6 +108,7 @@ def run_episode(
             success=success, failure_reason=reason, planning_time_s=planning,
             planning_setup_time_s=setup, simulated_time_s=simulated,
             simulation_wall_time_s=sim_wall, wall_time_s=time.perf_counter() - wall_start,
+            state=state, **perception_record,
         )
 
     if predictor.needs_demonstration and demonstration is None:
@@ -95,7 +123,12 @@ def run_episode(
     if problem:
         return finish(goal_W, False, "invalid_goal: " + problem)
 
-    scene_plan = plan_in_scene(scenario, goal_W, options)
+    perceived = None
+    if state == "perceived":
+        perceived, failure = perceive(station, context, actual, perception_record, options.pregrasp_height)
+        if failure:
+            return finish(goal_W, False, failure)
+    scene_plan = plan_in_scene(scenario, goal_W, options, perceived)
     plan, setup_time = scene_plan.plan, scene_plan.setup_time_s
     planning_time = plan.timings_s["ik"] + plan.timings_s["trajopt"] + plan.timings_s["check"]
     if meshcat is not None:
@@ -135,6 +168,41 @@ def run_episode(
     X_WO = station.plant.EvalBodyPoseInWorld(plant_context, station.object_body)
     success, reason = judge_placement(scenario, X_WO.translation(), object_speed(station, context))
     return finish(goal_W, success, reason, planning_time, setup_time, context.get_time(), sim_wall)
+
+
+def perceive(station, context, actual: Scenario, record: dict, pregrasp_height: float):
+    """(PerceivedScene, None), or (None, failure reason) when the camera gives no object to pick
+    or no grasp of it; `record` gets the pose error and perception's time."""
+    perception_context = station.perception.GetMyContextFromRoot(context)
+    camera_context = station.perception_camera.GetMyContextFromRoot(context)
+    # The frame is rendered first: its time is the camera's, not perception's.
+    station.perception_camera.color_image_output_port().Eval(camera_context)
+    station.perception_camera.depth_image_32F_output_port().Eval(camera_context)
+    start = time.perf_counter()
+    estimate = station.perception.estimate(perception_context)
+    found = estimate.object_to_pick
+    grasps = []
+    if found is not None:
+        scene_points = estimate.cloud.p_W[estimate.labels >= 0]
+        look = robot_self_filter(tuple(float(q) for q in actual.ur5_initial_positions))
+        grasps = sample_grasps(found.points, scene_points, estimate.table.height,
+                               gripper_yaw(look.X_WTcp.rotation()), pregrasp_height)
+    record["perception_time_s"] = time.perf_counter() - start
+    if estimate.failure:
+        return None, f"{estimate.failure[0]}: {estimate.failure[1]}"
+    plant_context = station.plant.GetMyContextFromRoot(context)
+    X_WO_true = station.plant.EvalBodyPoseInWorld(plant_context, station.object_body)
+    record["object_position_error_cm"] = float(np.linalg.norm(found.p_WO - X_WO_true.translation()) * 100)
+    spec = actual.object
+    if spec.shape == "box":
+        symmetry = math.pi / 2 if abs(spec.size[0] - spec.size[1]) < 1e-3 else math.pi
+        true_yaw = X_WO_true.rotation().ToRollPitchYaw().yaw_angle()
+        record["object_yaw_error_deg"] = math.degrees(yaw_error(found.yaw, true_yaw, symmetry))
+    if not grasps:
+        return None, "no_grasp: no collision-free top-down grasp of the object's points"
+    seen = LooseObjectSpec(name="object", shape="box", size=[float(v) for v in found.size],
+                           x=float(found.p_WO[0]), y=float(found.p_WO[1]), yaw=float(found.yaw))
+    return PerceivedScene(seen, estimate.obstacles, [g.X_WG for g in grasps[:MAX_GRASPS_TRIED]]), None
 
 
 def object_speed(station, context) -> float:

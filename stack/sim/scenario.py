@@ -16,6 +16,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_dump_typed, yaml_load, yaml_load_typed
 
 from perception.camera_model import REALSENSE_D435_SQUARE
+from perception.objects import ObjectDescription
 
 # A joint configuration with the gripper pointing down over the near table, out of the
 # camera's view of the bins.
@@ -61,6 +62,16 @@ class LooseObjectSpec:
 
 
 @dataclasses.dataclass
+class PickDescription:
+    """The object to pick named by its appearance, as an operator would ("the yellow box"):
+    rgb in [0, 1] and shape ("box" or "cylinder"); an empty field takes the scenario object's own
+    (its rgba's colour, its shape). Perception finds the object by it among the distractors."""
+
+    rgb: typing.List[float] = dataclasses.field(default_factory=list)
+    shape: str = ""
+
+
+@dataclasses.dataclass
 class CameraSpec:
     """A pinhole RGB-D camera at `eye` looking at `target`: by default the robot camera, a
     RealSense D435 lens (square centre crop) above the far end of the table."""
@@ -86,12 +97,18 @@ class Scenario:
     bins: typing.List[BinSpec] = dataclasses.field(default_factory=list)
     target_bin: int = 0
     object: LooseObjectSpec = dataclasses.field(default_factory=LooseObjectSpec)
+    pick: PickDescription = dataclasses.field(default_factory=PickDescription)
     distractors: typing.List[LooseObjectSpec] = dataclasses.field(default_factory=list)
     camera: CameraSpec = dataclasses.field(default_factory=CameraSpec)
 
     @property
     def target(self) -> BinSpec:
         return self.bins[self.target_bin]
+
+    def pick_description(self) -> ObjectDescription:
+        """What the operator asks for: `pick`, its empty fields filled from `object`."""
+        rgb = self.pick.rgb or self.object.rgba[:3]
+        return ObjectDescription(tuple(float(c) for c in rgb), self.pick.shape or self.object.shape)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -208,6 +225,12 @@ def validate_scenario(scenario: Scenario, source: str = "scenario") -> None:
         for name in ("x", "y", "yaw"):
             if not math.isfinite(getattr(spec, name)):
                 fail(f"field '{field}.{name}' is not finite")
+    if scenario.pick.rgb:
+        check_vector("pick.rgb", scenario.pick.rgb, 3)
+        if not all(0.0 <= c <= 1.0 for c in scenario.pick.rgb) or sum(scenario.pick.rgb) <= 0:
+            fail("field 'pick.rgb' must lie in [0, 1] and not be black")
+    if scenario.pick.shape and scenario.pick.shape not in LOOSE_OBJECT_SHAPES:
+        fail(f"field 'pick.shape' must be one of {LOOSE_OBJECT_SHAPES} or empty, got '{scenario.pick.shape}'")
     camera = scenario.camera
     if camera.width < 16 or camera.height < 16:
         fail("field 'camera.width'/'camera.height' must be at least 16 pixels")

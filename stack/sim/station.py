@@ -1,5 +1,11 @@
 """The simulation diagram: plant + scene graph (discrete SAP, hydroelastic with fallback),
-UR5 + gripper with PD actuators fed by trajectory sources, the robot camera, and Meshcat."""
+UR5 + gripper with PD actuators fed by trajectory sources, the robot camera, the perception
+system that reads it, and Meshcat.
+
+Perception reads the robot camera at least PERCEPTION_MIN_WIDTH pixels wide: when the goal
+predictor takes a smaller image (MLMA-DAML++ reads 64 px), the same camera's second stream
+("robot_depth_camera", same pose and lens) feeds perception at that width.
+"""
 
 from __future__ import annotations
 
@@ -12,12 +18,15 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
+from perception.point_cloud.system import PerceptionSystem
 from stack.sim.camera import add_rgbd_camera, camera_intrinsics, camera_pose
+from stack.sim.robot_filter import robot_self_filter
 from stack.sim.goal_system import LearnedGoalSystem
 from stack.sim.control import GravityCompensation, set_pd_gains
 from stack.sim.scenario import Scenario
 from stack.sim.scene import (
     GRIPPER_OPEN_HALF_GAP,
+    TABLE_NEAR_EDGE_X,
     RobotModels,
     add_loose_object,
     add_robot,
@@ -28,6 +37,7 @@ from stack.sim.scene import (
 
 # Compliant-hydroelastic grasps hold at a 2-5 ms step.
 DEFAULT_TIME_STEP = 0.004
+PERCEPTION_MIN_WIDTH = 128
 
 
 @dataclasses.dataclass
@@ -43,6 +53,8 @@ class Station:
     gripper_source: TrajectorySource
     visualizer: MeshcatVisualizer | None
     ur5_state_log: object  # VectorLogSink of the arm's positions and velocities
+    perception: PerceptionSystem
+    perception_camera: object  # the RgbdSensor perception reads (the robot camera or its second stream)
 
 
 def build_station(
@@ -107,6 +119,22 @@ def build_station(
         )
         builder.Connect(camera.color_image_output_port(), goal_system.GetInputPort("robot_camera_rgb"))
         builder.Connect(camera.depth_image_32F_output_port(), goal_system.GetInputPort("robot_camera_depth"))
+    perception_spec = perception_camera_spec(scenario.camera)
+    perception_camera = camera if perception_spec == scenario.camera else add_rgbd_camera(
+        builder, scene_graph, perception_spec, name="robot_depth_camera"
+    )
+    length, width = scenario.table_size
+    perception = builder.AddNamedSystem(
+        "perception",
+        PerceptionSystem(
+            camera_intrinsics(perception_spec).K, camera_pose(perception_spec), scenario.pick_description(),
+            tuple(perception_spec.depth_range),
+            table_extent=(np.array([TABLE_NEAR_EDGE_X, -width / 2]), np.array([TABLE_NEAR_EDGE_X + length, width / 2])),
+            robot_mask=robot_self_filter(tuple(float(q) for q in scenario.ur5_initial_positions)),
+        ),
+    )
+    builder.Connect(perception_camera.color_image_output_port(), perception.GetInputPort("color_image"))
+    builder.Connect(perception_camera.depth_image_32F_output_port(), perception.GetInputPort("depth_image"))
     visualizer = None
     if meshcat is not None:
         visualizer = MeshcatVisualizer.AddToBuilder(
@@ -115,8 +143,16 @@ def build_station(
     diagram = builder.Build()
     return Station(
         diagram, plant, scene_graph, models, object_body, camera, goal_system, arm_source,
-        gripper_source, visualizer, ur5_state_log,
+        gripper_source, visualizer, ur5_state_log, perception, perception_camera,
     )
+
+
+def perception_camera_spec(spec):
+    """The robot camera as perception reads it: at least PERCEPTION_MIN_WIDTH wide, same lens."""
+    if spec.width >= PERCEPTION_MIN_WIDTH:
+        return spec
+    height = int(round(spec.height * PERCEPTION_MIN_WIDTH / spec.width))
+    return dataclasses.replace(spec, width=PERCEPTION_MIN_WIDTH, height=height)
 
 
 def set_initial_state(station: Station, context, scenario: Scenario) -> None:
