@@ -23,7 +23,7 @@ from tqdm import tqdm
 from learned.config import HelpFormatter
 from learned.predictors.registry import make_goal_predictor
 from stack.reporting.episodes import episode_metrics, episode_summary
-from stack.sim.episode import run_episode
+from stack.sim.episode import STATES, run_episode
 from stack.benchmark.scenario_sampler import sample_scenario
 
 
@@ -32,16 +32,19 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=50, help="seeded episodes to run")
     parser.add_argument("--seed", type=int, default=1000, help="scene seed of the first episode")
     parser.add_argument("--predictor", default="oracle", help="goal predictor (pick-to-bin --list-predictors)")
+    parser.add_argument("--state", choices=STATES, default="perceived",
+                        help="plan from the robot camera's view or from the scenario's exact geometry")
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
     predictor = make_goal_predictor(args.predictor)
     results = []
     start = time.perf_counter()
     for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="episodes", file=sys.stderr):
-        results.append(run_episode(sample_scenario(seed), predictor))
+        results.append(run_episode(sample_scenario(seed), predictor, state=args.state))
     planning = sorted(r.planning_time_s for r in results if r.planning_time_s > 0)
     settings = {
         "predictor": args.predictor,
+        "state": args.state,
         "first_seed": args.seed,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
     }

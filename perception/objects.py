@@ -31,8 +31,11 @@ AMBIGUITY_MARGIN = 0.015
 SIZE_TOLERANCE = 0.02
 # The cluster's points this close below its top are its top face (its colour, its roundness).
 TOP_FACE_DEPTH = 0.01
-# Hull area over rectangle area: 1 for a box's top, pi / 4 for a cylinder's.
-ROUND_BELOW = 0.89
+# The top face's hull area over its smallest rectangle's: 1 for a box, pi / 4 for a cylinder;
+# from a few dozen pixels, boxes measure 0.82-0.98 and cylinders 0.55-0.91 (12 rendered scenes),
+# so only values clear of the overlap count as a cue.
+ROUND_BELOW = 0.80
+SQUARE_ABOVE = 0.88
 
 
 @dataclasses.dataclass
@@ -61,7 +64,7 @@ class EstimatedObject:
     yaw: float
     size: np.ndarray  # (along x_O, along y_O, height)
     rgb: np.ndarray  # mean colour of its top face, [0, 1]
-    round: bool  # the top face looks round (a cylinder) rather than rectangular
+    roundness: float  # the top face's hull area over its smallest rectangle's (nan: too few points)
     points: np.ndarray  # N x 3, its cloud points
 
     @property
@@ -71,6 +74,15 @@ class EstimatedObject:
         X[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
         X[:3, 3] = self.p_WO
         return X
+
+    @property
+    def shape_cue(self) -> str:
+        """"cylinder" or "box" where the outline says so clearly, else ""."""
+        if self.roundness < ROUND_BELOW:
+            return "cylinder"
+        if self.roundness > SQUARE_ABOVE:
+            return "box"
+        return ""
 
     @property
     def chromaticity(self) -> np.ndarray:
@@ -112,21 +124,17 @@ def fit_object(cloud: PointCloud, table_height: float, pixel_size: float) -> Est
         yaw=wrap_angle(math.radians(angle)),
         size=np.array([length + pixel_size / 2, width + pixel_size / 2, height]),
         rgb=rgb,
-        round=_looks_round(p[top_face, :2], pixel_size),
+        roundness=_roundness(p[top_face, :2]),
         points=p,
     )
 
 
-def _looks_round(xy: np.ndarray, pixel_size: float) -> bool:
+def _roundness(xy: np.ndarray) -> float:
     if len(xy) < 12:
-        return False
-    hull = cv2.convexHull(xy.astype(np.float32))
-    (_, _), (length, width), _ = cv2.minAreaRect(xy.astype(np.float32))
-    # Both areas grown by half a pixel all round, as the true outline is.
-    perimeter = cv2.arcLength(hull, True)
-    hull_area = cv2.contourArea(hull) + perimeter * pixel_size / 2
-    rectangle_area = (length + pixel_size) * (width + pixel_size)
-    return rectangle_area > 0 and hull_area / rectangle_area < ROUND_BELOW
+        return float("nan")
+    xy = xy.astype(np.float32)
+    (_, _), (length, width), _ = cv2.minAreaRect(xy)
+    return float(cv2.contourArea(cv2.convexHull(xy)) / max(length * width, 1e-12))
 
 
 def choose_object(objects: list[EstimatedObject], description: ObjectDescription) -> PickChoice:
@@ -151,12 +159,14 @@ def choose_object(objects: list[EstimatedObject], description: ObjectDescription
     scored.sort()
     close = [(d, i) for d, i in scored if d - scored[0][0] < AMBIGUITY_MARGIN]
     if len(close) > 1 and description.shape:
-        # The shape decides between near colours only: a few pixels' outline is a weak cue.
-        shaped = [(d, i) for d, i in close if objects[i].round == (description.shape == "cylinder")]
-        if len(shaped) == 1:
-            return PickChoice(objects[shaped[0][1]], shaped[0][1])
+        # The shape decides between near colours only, and only where every outline is clear:
+        # a few dozen pixels make a weak cue.
+        cues = [objects[i].shape_cue for _, i in close]
+        if all(cues) and cues.count(description.shape) == 1:
+            index = close[cues.index(description.shape)][1]
+            return PickChoice(objects[index], index)
     if len(close) > 1:
-        where = " and ".join(np.round(objects[i].p_WO[:2], 3).tolist().__str__() for _, i in scored[:2])
+        where = " and ".join(str(np.round(objects[i].p_WO[:2], 3).tolist()) for _, i in close[:2])
         return PickChoice(None, None, ("ambiguous_object",
                                        f"two objects look like {description.words()}: at {where}"))
     index = scored[0][1]

@@ -68,11 +68,14 @@ def sample_grasps(
             continue
         centre = closing * (along_closing.max() + along_closing.min()) / 2 + across * (
             along_across.max() + along_across.min()) / 2
+        X_WG = RigidTransform(top_down_rotation(closing_yaw), [centre[0], centre[1], z])
+        # The gripper is symmetric under a half turn about its approach axis: one check serves
+        # both wrist turns.
+        if not _between_pads(X_WG, object_W) or _in_collision(X_WG, scene_W, pregrasp_height):
+            continue
         for yaw in (closing_yaw, closing_yaw - math.pi):
-            X_WG = RigidTransform(top_down_rotation(yaw), [centre[0], centre[1], z])
-            if _between_pads(X_WG, object_W) and not _in_collision(X_WG, scene_W, pregrasp_height):
-                turn = abs(math.atan2(math.sin(yaw - preferred_yaw), math.cos(yaw - preferred_yaw)))
-                grasps.append(CloudGrasp(X_WG, width, turn))
+            turn = abs(math.atan2(math.sin(yaw - preferred_yaw), math.cos(yaw - preferred_yaw)))
+            grasps.append(CloudGrasp(RigidTransform(top_down_rotation(yaw), X_WG.translation()), width, turn))
     grasps.sort(key=lambda g: (round(g.width / WIDTH_RESOLUTION), g.wrist_turn))
     return grasps
 

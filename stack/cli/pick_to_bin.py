@@ -16,7 +16,7 @@ from learned.reporting.results import OVERALL, command_line, write_document
 from stack.reporting.episodes import episodes_document
 from perception.augment import AUGMENTATIONS
 from stack.benchmark.demo_source import demonstration_for, demonstration_from_file
-from stack.sim.episode import EpisodeResult, run_episode
+from stack.sim.episode import STATES, EpisodeResult, run_episode
 from stack.sim.scenario import CameraSpec, Scenario, ScenarioError, load_scenario
 from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
 from stack.sim.station import DEFAULT_TIME_STEP
@@ -38,6 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     scene.add_argument("--episodes", type=int, default=1, help="episodes to run, seeds --seed, --seed + 1, ...")
     scene.add_argument("--seed", type=int, default=0, help="scene seed of the first episode")
     scene.add_argument("--scenario", type=Path, help="a scenario YAML instead of sampled scenes (default: sampled)")
+    scene.add_argument("--state", choices=STATES, default="perceived",
+                       help="what the planner plans from: the robot camera's view (the object to pick found by the "
+                            "scenario's description of it, its grasp and the obstacles from the point cloud) or the "
+                            "scenario's exact geometry (the ablation that bounds what perception costs)")
     scene.add_argument("--appearances", choices=("held-out", "training"), default="held-out",
                        help="target bins of sampled scenes: the test splits' held-out hues or training ones")
     demo = parser.add_argument_group("demonstration", "for predictors that need one")
@@ -125,7 +129,8 @@ def main(argv=None) -> int:
                     demonstration = demonstration_for(scenario, args.demo_domain or "human", args.noise)
                 plot = html_path_for(args.plot, scenario.seed, args.episodes) if args.plot else None
                 result = run_episode(
-                    scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot
+                    scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot,
+                    state=args.state,
                 )
                 results.append(result)
                 print(format_result(index, args.episodes, result), flush=True)
@@ -162,6 +167,7 @@ def _report(args, argv, predictor, stored_demo, results: list[EpisodeResult]) ->
         "noise": args.noise,
         "scenario": str(args.scenario) if args.scenario else None,
         "appearances": None if args.scenario else args.appearances,
+        "state": args.state,
         "first_seed": args.seed,
         "episodes_asked": args.episodes,
         "time_step": args.time_step,
@@ -191,6 +197,10 @@ def format_result(index: int, count: int, result: EpisodeResult) -> str:
     goal = "none" if result.goal_W is None else "[" + ", ".join(f"{v:.3f}" for v in result.goal_W) + "]"
     outcome = "success" if result.success else f"FAILED ({result.failure_reason})"
     timing = f"plan {result.planning_time_s:.2f} s"
+    if result.perception_time_s is not None:
+        timing = f"perception {1000 * result.perception_time_s:.0f} ms, " + timing
+    if result.object_position_error_cm is not None:
+        timing = f"object seen {10 * result.object_position_error_cm:.1f} mm off, " + timing
     if result.simulated_time_s > 0:
         timing += (
             f", sim {result.simulated_time_s:.1f} s in {result.simulation_wall_time_s:.1f} s "
