@@ -10,6 +10,7 @@ from learned.reporting.intervals import wilson_interval
 from stack.cli.pick_to_bin import main
 from stack.sim.episode import run_episode
 from stack.sim.meshcat_view import GOAL_PATH, PLAN_PATH
+from stack.sim.perception_view import PERCEPTION_PATH
 from stack.sim.scenario import scenario_to_yaml_text
 from stack.sim.success import judge_placement
 
@@ -32,6 +33,8 @@ def test_full_seeded_episode_succeeds_with_the_oracle(scenario_seed0):
     for segment in ("approach", "transfer", "retreat"):
         assert meshcat.HasPath(f"/drake/{PLAN_PATH}/{segment}")
     assert meshcat.HasPath(f"/drake/{GOAL_PATH}/predicted")
+    assert meshcat.HasPath(f"/drake/{PERCEPTION_PATH}/point_cloud") and meshcat.HasPath(f"/drake/{PERCEPTION_PATH}/grasp/finger0")
+    assert result.state == "perceived" and result.object_position_error_cm < 0.5 and result.perception_time_s > 0
     html = meshcat.StaticHtml()
     assert "<html" in html.lower() and len(html) > 100_000  # the scene and its animation
 
@@ -78,8 +81,12 @@ def test_cli_writes_json_and_a_summary(tmp_path, capsys):
     assert payload["schema"] == "mlma-pick-to-bin/results" and payload["kind"] == "pick-to-bin"
     episode = payload["records"][0]
     for key in ("seed", "target_bin", "goal_W", "success", "failure_reason", "planning_time_s",
-                "simulated_time_s", "wall_time_s"):
+                "simulated_time_s", "wall_time_s", "state", "object_position_error_cm", "object_yaw_error_deg",
+                "perception_time_s"):
         assert key in episode
+    assert episode["state"] == "perceived" and payload["settings"]["state"] == "perceived"
+    assert episode["object_position_error_cm"] < 0.5 and episode["object_yaw_error_deg"] < 3.0
+    assert payload["metrics"]["median_perception_time_s"] > 0
     assert episode["success"] is True and payload["summary"]["overall"]["successes"] == 1
     assert html.read_text().lower().startswith("<!doctype html") or "<html" in html.read_text()[:500].lower()
     assert payload["command"].startswith("pick-to-bin --predictor oracle") and payload["settings"]["appearances"] == "held-out"

@@ -104,3 +104,16 @@ def test_a_perceived_episode_succeeds_where_the_scenario_is_wrong_about_the_obje
     privileged = run_episode(told, oracle, state="privileged", actual=actual)
     assert not privileged.success
     assert privileged.object_position_error_cm is None and privileged.perception_time_s is None
+
+
+def test_meshcat_shows_the_cloud_the_clusters_and_the_obstacles(scenario_seed0):
+    from pydrake.geometry import Meshcat, MeshcatParams
+    from pydrake.math import RigidTransform
+
+    from stack.sim.perception_view import PERCEPTION_PATH, draw_perception
+
+    station, context = _perceive(scenario_seed0)
+    meshcat = Meshcat(MeshcatParams(host="localhost"))
+    draw_perception(meshcat, station.perception.estimate(context), RigidTransform([0.3, 0.0, 0.05]))
+    for part in ("point_cloud", "clusters/0", "obstacles/0", "grasp/finger0"):
+        assert meshcat.HasPath(f"/drake/{PERCEPTION_PATH}/{part}")

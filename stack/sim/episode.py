@@ -22,6 +22,7 @@ from planner.grasp import gripper_yaw
 from planner.pick_place import PickPlaceOptions
 from stack.sim.camera import camera_calibration
 from stack.sim.meshcat_view import draw_goal, draw_heatmap, draw_plan
+from stack.sim.perception_view import draw_perception
 from stack.sim.planning_worlds import PerceivedScene, plan_in_scene, planner_limits
 from stack.sim.robot_filter import robot_self_filter
 from stack.reporting.joint_plots import plot_joint_trajectories
@@ -126,6 +127,8 @@ def run_episode(
     perceived = None
     if state == "perceived":
         perceived, failure = perceive(station, context, actual, perception_record, options.pregrasp_height)
+        if meshcat is not None:
+            draw_perception(meshcat, station.perception.estimate(station.perception.GetMyContextFromRoot(context)))
         if failure:
             return finish(goal_W, False, failure)
     scene_plan = plan_in_scene(scenario, goal_W, options, perceived)
@@ -137,6 +140,11 @@ def run_episode(
         return finish(goal_W, False, str(plan.failure), planning_time, setup_time)
     if meshcat is not None:
         draw_plan(meshcat, plan, scene_plan.worlds)
+        if perceived is not None:
+            draw_perception(
+                meshcat, station.perception.estimate(station.perception.GetMyContextFromRoot(context)),
+                scene_plan.approach_world.tcp_pose(plan.waypoints["grasp"]),
+            )
 
     timeline = build_timeline(plan)
     station.arm_source.UpdateTrajectory(timeline.arm)
