@@ -92,3 +92,15 @@ def test_shipped_example_scenario_is_valid():
 
     scenario = load_scenario(Path(stack.__file__).parent / "scenarios/three_bins.yaml")
     assert len(scenario.bins) == 3 and (len(scenario.bins) - 1) + len(scenario.distractors) == 6
+
+
+def test_the_object_to_pick_is_described_by_appearance_with_the_objects_own_as_default():
+    plain = scenario_from_yaml_text(GOOD_YAML)
+    described = plain.pick_description()
+    assert described.rgb == tuple(plain.object.rgba[:3]) and described.shape == "box"
+    red = scenario_from_yaml_text(GOOD_YAML + "pick: {rgb: [0.8, 0.1, 0.1], shape: cylinder}\n")
+    assert red.pick_description().rgb == (0.8, 0.1, 0.1) and red.pick_description().words() == "the red cylinder"
+    for bad, says in (("pick: {rgb: [0.8, 0.1]}\n", "pick.rgb"), ("pick: {rgb: [0, 0, 0]}\n", "pick.rgb"),
+                      ("pick: {shape: sphere}\n", "pick.shape")):
+        with pytest.raises(ScenarioError, match=says):
+            scenario_from_yaml_text(GOOD_YAML + bad)

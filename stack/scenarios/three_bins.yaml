@@ -9,6 +9,8 @@ bins:
   - {name: green, x: 0.42, y: -0.38, yaw: 1.2, rgba: [0.20, 0.70, 0.25, 1.0]}
 target_bin: 1
 object: {name: object, x: 0.35, y: 0.05, yaw: 0.3, rgba: [0.95, 0.85, 0.10, 1.0]}
+# What the operator asks for ("the yellow box"); perception finds it by this among the rest.
+pick: {rgb: [0.95, 0.85, 0.10], shape: box}
 distractors:
   - {name: can, shape: cylinder, size: [0.05, 0.05, 0.06], x: 0.30, y: 0.25, rgba: [0.6, 0.6, 0.65, 1.0]}
   - {name: red_cube, size: [0.04, 0.04, 0.04], x: 0.28, y: -0.18, rgba: [0.8, 0.2, 0.2, 1.0]}
