@@ -49,7 +49,7 @@ def table(documents: list[dict]) -> str:
             f"| {_spread([r.get('object_position_error_cm') for r in records], 10, 1)} "
             f"| {_spread([r.get('object_yaw_error_deg') for r in records], 1, 1)} "
             f"| {_spread([r.get('perception_time_s') for r in records], 1000, 0)} "
-            f"| {statistics.median(planning):.2f} | "
+            f"| {statistics.median(planning) if planning else float('nan'):.2f} | "
             + (", ".join(f"{reason} x{count}" for reason, count in sorted(failures.items())) or "none") + " |"
         )
         commands.append(document["command"])
