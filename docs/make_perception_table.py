@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import re
 import statistics
 import sys
 from pathlib import Path
@@ -42,7 +43,8 @@ def table(documents: list[dict]) -> str:
         tally = document["summary"][OVERALL]
         low, high = tally["ci95"]
         planning = [r["planning_time_s"] for r in records if r["planning_time_s"] > 0]
-        failures = collections.Counter(r["failure_reason"].split(":")[0] for r in records if not r["success"])
+        failures = collections.Counter(re.split(r"[:,(]", r["failure_reason"])[0].strip()
+                                       for r in records if not r["success"])
         lines.append(
             f"| {settings['predictor']} | {settings['state']} | {tally['successes']}/{tally['trials']} "
             f"({100 * tally['rate']:.0f}%, {100 * low:.0f}-{100 * high:.0f}%) "

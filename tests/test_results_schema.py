@@ -117,3 +117,25 @@ def test_the_closed_loop_table_is_rebuilt_from_the_committed_documents(tmp_path)
 def test_the_committed_benchmark_results_are_documents(name, kind):
     (document,) = read_documents(ROOT / f"results/bench/{name}.json")
     _assert_document(document, kind)
+
+
+def test_the_perception_table_is_rebuilt_from_its_committed_record(tmp_path):
+    """docs/perception.md's table is what docs/make_perception_table.py makes of its record."""
+    import subprocess
+    import sys
+
+    documents = read_documents(ROOT / "results/perception.jsonl")
+    assert {(d["settings"]["predictor"], d["settings"]["state"]) for d in documents} >= {
+        ("oracle", "perceived"), ("oracle", "privileged")}
+    for document in documents:
+        _assert_document(document, "pick-to-bin")
+        perceived = document["settings"]["state"] == "perceived"
+        for record in document["records"]:
+            assert record["state"] == document["settings"]["state"]
+            assert (record["perception_time_s"] is not None) == perceived
+    page = tmp_path / "perception.md"
+    committed = (ROOT / "docs/perception.md").read_text()
+    page.write_text(committed)
+    subprocess.run([sys.executable, str(ROOT / "docs/make_perception_table.py"), "--out", str(page)], check=True,
+                   capture_output=True)
+    assert page.read_text() == committed
