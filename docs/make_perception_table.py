@@ -3,7 +3,7 @@
     python docs/make_perception_table.py [--record results/perception.jsonl] [--out docs/perception.md]
 
 The record holds one `pick-to-bin --json` document a line (docs/results_schema.md); each row of
-the table is one document: its predictor and state, its success, the object's pose error and
+the table is one document: its scenes, predictor and state, its success, the object's pose error and
 perception's time (median and max over the episodes that perceived), its median planning time
 and its failures. The table replaces what stands between the markers in the page.
 """
@@ -33,9 +33,9 @@ def _spread(values, scale: float, digits: int) -> str:
 
 def table(documents: list[dict]) -> str:
     lines = [
-        "| predictor | state | success (95% CI) | position error, mm (median / max) | yaw error, deg (median / max) "
+        "| scenes | predictor | state | success (95% CI) | position error, mm (median / max) | yaw error, deg (median / max) "
         "| perception, ms (median / max) | planning, s (median) | failures |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     commands = []
     for document in documents:
@@ -45,8 +45,9 @@ def table(documents: list[dict]) -> str:
         planning = [r["planning_time_s"] for r in records if r["planning_time_s"] > 0]
         failures = collections.Counter(re.split(r"[:,(]", r["failure_reason"])[0].strip()
                                        for r in records if not r["success"])
+        seeds = [r["seed"] for r in records]
         lines.append(
-            f"| {settings['predictor']} | {settings['state']} | {tally['successes']}/{tally['trials']} "
+            f"| {min(seeds)}-{max(seeds)} | {settings['predictor']} | {settings['state']} | {tally['successes']}/{tally['trials']} "
             f"({100 * tally['rate']:.0f}%, {100 * low:.0f}-{100 * high:.0f}%) "
             f"| {_spread([r.get('object_position_error_cm') for r in records], 10, 1)} "
             f"| {_spread([r.get('object_yaw_error_deg') for r in records], 1, 1)} "
