@@ -19,7 +19,7 @@ from stack.reporting.episodes import episodes_document
 from perception.augment import AUGMENTATIONS
 from stack.benchmark.demo_source import demonstration_for, demonstration_from_file
 from stack.reporting.shown_frames import shown_frames_path
-from stack.sim.episode import EpisodeResult, run_episode
+from stack.sim.episode import STATES, EpisodeResult, run_episode
 from stack.sim.meshcat_view import LAYERS, set_layer_visible
 from stack.sim.scenario import CameraSpec, Scenario, load_scenario
 from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
@@ -48,6 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     scene.add_argument("--episodes", type=int, default=1, help="episodes to run, seeds --seed, --seed + 1, ...")
     scene.add_argument("--seed", type=int, default=0, help="scene seed of the first episode")
     scene.add_argument("--scenario", type=Path, help="a scenario YAML instead of sampled scenes (default: sampled)")
+    scene.add_argument("--state", choices=STATES, default="perceived",
+                       help="what the planner plans from: the robot camera's view (the object to pick found by the "
+                            "scenario's description of it, its grasp and the obstacles from the point cloud) or the "
+                            "scenario's exact geometry (the ablation that bounds what perception costs)")
     scene.add_argument("--appearances", choices=("held-out", "training"), default="held-out",
                        help="target bins of sampled scenes: the test splits' held-out hues or training ones")
     demo = parser.add_argument_group("demonstration", "for predictors that need one")
@@ -135,7 +139,7 @@ def _main(args, argv) -> int:
             raise UserError("--time-step must lie in [0.0005, 0.01] s")
         check_outputs(args)
         if args.hide_layer and args.no_meshcat and not args.html:
-            raise ValueError("--hide-layer needs Meshcat: give --html, or leave out --no-meshcat")
+            raise UserError("--hide-layer needs Meshcat: give --html, or leave out --no-meshcat")
         predictor = predictor_from_args(args)
         fixed_scenario = load_scenario(args.scenario) if args.scenario else None
         stored_demo, stored_task = None, None
@@ -166,6 +170,7 @@ def _main(args, argv) -> int:
                 result = run_episode(
                     scenario, predictor, meshcat, args.time_step, demonstration=demonstration, plot_path=plot,
                     frames_path=shown_frames_path(html) if html else None,
+                    state=args.state,
                 )
                 results.append(result)
                 print(format_result(index, args.episodes, result), flush=True)
@@ -213,6 +218,7 @@ def _report(args, argv, predictor, stored_demo, results: list[EpisodeResult]) ->
         "noise": args.noise,
         "scenario": str(args.scenario) if args.scenario else None,
         "appearances": None if args.scenario else args.appearances,
+        "state": args.state,
         "first_seed": args.seed,
         "episodes_asked": args.episodes,
         "time_step": args.time_step,
@@ -242,6 +248,10 @@ def format_result(index: int, count: int, result: EpisodeResult) -> str:
     goal = "none" if result.goal_W is None else "[" + ", ".join(f"{v:.3f}" for v in result.goal_W) + "]"
     outcome = "success" if result.success else f"FAILED ({result.failure_reason})"
     timing = f"plan {result.planning_time_s:.2f} s"
+    if result.perception_time_s is not None:
+        timing = f"perception {1000 * result.perception_time_s:.0f} ms, " + timing
+    if result.object_position_error_cm is not None:
+        timing = f"object seen {10 * result.object_position_error_cm:.1f} mm off, " + timing
     if result.simulated_time_s > 0:
         timing += (
             f", sim {result.simulated_time_s:.1f} s in {result.simulation_wall_time_s:.1f} s "

@@ -179,10 +179,11 @@ def _grid_point(vertex: tuple[int, int], m: int, calibration: CameraCalibration)
     return calibration.pixel_to_plane(uv, HEATMAP_HEIGHT)
 
 
-def draw_perception(meshcat: Meshcat, calibration: CameraCalibration, plane_z: float = HEATMAP_HEIGHT) -> None:
+def draw_camera_view(meshcat: Meshcat, calibration: CameraCalibration, plane_z: float = HEATMAP_HEIGHT) -> None:
     """The robot camera as a small box at its pose and the edges of its view down to the
-    plane z = plane_z."""
-    meshcat.Delete(PERCEPTION_PATH)
+    plane z = plane_z, in the perception layer (beside what stack.sim.perception_view draws)."""
+    meshcat.Delete(f"{PERCEPTION_PATH}/robot_camera")
+    meshcat.Delete(f"{PERCEPTION_PATH}/robot_camera_view")
     X_WC = RigidTransform(np.asarray(calibration.X_WC, dtype=float))
     meshcat.SetObject(f"{PERCEPTION_PATH}/robot_camera", Box(0.09, 0.025, 0.025), _PERCEPTION_RGBA)
     meshcat.SetTransform(f"{PERCEPTION_PATH}/robot_camera", X_WC)
