@@ -30,6 +30,7 @@ from learned.methods.registry import (
     method_names,
 )
 from learned.training.checkpoint import CheckpointError
+from learned.training.distributed import check_divides, launched_world
 from learned.training.runs import (RunSpec, check_new_run_directory, model_options, resume_spec, spec_from_mappings,
                                    train_run)
 from learned.training.train import TrainConfig
@@ -121,6 +122,7 @@ def train_main(argv=None) -> int:
             return 0
         if args.out is None:
             raise ValueError("--out RUN_DIR is required (the run's directory)")
+        world = launched_world()  # torchrun's ranks, or one process
         if args.resume:
             if args.config:
                 raise ValueError("--resume continues the run's own config; --config does not apply")
@@ -129,9 +131,11 @@ def train_main(argv=None) -> int:
             if ignored:
                 print(f"meta-train: note: --resume keeps the run's own {', '.join(ignored)}", file=sys.stderr)
             spec = resume_spec(args.out, given.get("iterations"))
+            check_divides(spec.train.batch, world.size)
             train_run(spec, args.out, resume=True, device=args.device)
             return 0
         check_new_run_directory(args.out)  # before the data is loaded
+        check_divides(spec_from_args(args).train.batch, world.size)
         spec, data = new_run_spec(args)
         train_run(spec, args.out, data=data)
         return 0

@@ -109,6 +109,15 @@ class DemoDataset:
         reading their frames."""
         return np.stack([self._file["episodes"][episode][name][()] for episode in self.episode_names])
 
+    def has_field(self, name: str) -> np.ndarray:
+        """Whether each episode holds the (optional) field `name`, without reading it."""
+        return np.array([name in self._file["episodes"][episode] for episode in self.episode_names])
+
+    def fields(self, index: int, names: tuple[str, ...]) -> dict:
+        """The fields `names` of one episode that it holds, without its other fields or checks."""
+        group = self._file["episodes"][self.episode_names[index]]
+        return {name: group[name][()] for name in names if name in group}
+
     def episode(self, index: int) -> dict:
         group = self._file["episodes"][self.episode_names[index]]
         episode = {"id": int(self.episode_names[index])}

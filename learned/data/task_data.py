@@ -105,12 +105,7 @@ class TaskData:
         )
 
     def scenes_by_task(self, domain: str) -> dict[int, np.ndarray]:
-        scenes = {}
-        for task in np.unique(self.task_ids):
-            members = np.flatnonzero(self.task_ids == task)
-            if len(members) >= 2 and self.has_demo[domain][members].any():
-                scenes[int(task)] = members
-        return scenes
+        return scenes_by_task(self.task_ids, self.has_demo[domain])
 
 
 def to_images(frames: np.ndarray, device) -> torch.Tensor:
@@ -141,17 +136,33 @@ class MetaBatch:
 
 
 def sample_meta_batch(data: TaskData, rng: np.random.Generator, batch: int, domain: str, device) -> MetaBatch:
-    scenes = data.scenes_by_task(domain)
+    pairs = draw_pairs(data.scenes_by_task(domain), data.has_demo[domain], rng, batch)
+    return batch_from_pairs(data, pairs, domain, device)
+
+
+def scenes_by_task(task_ids: np.ndarray, has_demo: np.ndarray) -> dict[int, np.ndarray]:
+    """task -> its episodes, for tasks of at least two scenes with a demo in one of them."""
+    scenes = {}
+    for task in np.unique(task_ids):
+        members = np.flatnonzero(task_ids == task)
+        if len(members) >= 2 and has_demo[members].any():
+            scenes[int(task)] = members
+    return scenes
+
+
+def draw_pairs(scenes: dict[int, np.ndarray], has_demo: np.ndarray, rng: np.random.Generator,
+               batch: int) -> list[tuple[int, int]]:
+    """A meta-batch's (support, query) episodes: `batch` tasks, each a support scene with a
+    demo and another scene of the task as the query."""
     tasks = rng.choice(sorted(scenes), size=batch, replace=len(scenes) < batch)
-    support_ids, query_ids = [], []
+    pairs = []
     for task in tasks:
         members = scenes[int(task)]
-        with_demo = members[data.has_demo[domain][members]]
+        with_demo = members[has_demo[members]]
         support = int(rng.choice(with_demo))
         query = int(rng.choice(members[members != support]))
-        support_ids.append(support)
-        query_ids.append(query)
-    return batch_from_pairs(data, list(zip(support_ids, query_ids)), domain, device)
+        pairs.append((support, query))
+    return pairs
 
 
 # The paper's enhancements (Sec. IV-A), at the levels of Test Set 2.

@@ -60,6 +60,9 @@ class MetaModel(nn.Module):
     # The support domain the method trains on (MIL's inner loss needs a robot demo's actions).
     training_domain: str = "human"
     needs_demo_actions: bool = False
+    # Whether the inner and outer losses can run under torch.func.vmap over tasks (no
+    # data-dependent Python control flow): the batched MAML core (learned.training.maml).
+    batches_tasks: bool = True
 
     def adapted_parameter_names(self) -> tuple[str, ...]:
         """Parameters the inner loop adapts; empty for methods without one."""

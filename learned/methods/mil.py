@@ -46,6 +46,7 @@ class Mil(MetaModel):
     output_heads = ("F",)
     training_domain = "robot"
     needs_demo_actions = True
+    batches_tasks = False  # the inner loss checks the demo's actions in Python
 
     def __init__(self, config: MilConfig):
         super().__init__()

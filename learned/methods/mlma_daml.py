@@ -108,6 +108,8 @@ class MlmaConfig(MethodConfig):
 
 
 class MlmaDaml(MetaModel):
+    batches_tasks = False  # the inner loss reads the demo's noise level and colours in Python
+
     def __init__(self, config: MlmaConfig):
         super().__init__()
         self.config = config

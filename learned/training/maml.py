@@ -5,6 +5,12 @@ parameters theta into adapted parameters phi = theta - eta * clip(grad L_inner(t
 a configurable number of steps and step size. Second order by default: the outer gradient
 flows through the inner gradient. First order (`first_order=True`) treats the inner gradient
 as a constant, as first-order MAML does.
+
+Two cores give the same phi (MAML_CORES): "loop" adapts one task at a time (`adapt`);
+"vmap" adapts every task of a meta-batch at once (`adapt_tasks`, torch.func.vmap over
+tasks: the first inner step runs at the shared theta as one batched convolution over all
+tasks' frames, later steps and the query as grouped ones). "auto" picks per device type
+(AUTO_CORE), from bench/bench_maml_core.py's measurements.
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ import dataclasses
 from collections.abc import Callable, Mapping
 
 import torch
-from torch.func import functional_call, grad
+from torch.func import functional_call, grad, vmap
 
 from learned.config import option
 from learned.methods.registry import DEFAULT_METHOD, inner_step_size
@@ -56,10 +62,7 @@ def adapt(
     `step_sizes` (optional, one tensor per adapted parameter) replaces the scalar step size,
     for methods that learn it (Meta-SGD style); they multiply the gradient element-wise.
     """
-    names = list(params) if config.adapted is None else [n for n in params if n in config.adapted]
-    missing = set(config.adapted or ()) - set(params)
-    if missing:
-        raise KeyError(f"inner loop asked to adapt unknown parameters: {sorted(missing)}")
+    names = _adapted_names(params, config)
     phi = dict(params)
 
     def loss_of_adapted(adapted: Params, frozen: Params) -> torch.Tensor:
@@ -70,14 +73,84 @@ def adapt(
         frozen = {n: v for n, v in phi.items() if n not in adapted}
         gradients = grad(loss_of_adapted)(adapted, frozen)
         for name in names:
-            g = gradients[name]
-            if config.first_order:
-                g = g.detach()
-            if config.grad_clip is not None:
-                g = g.clamp(-config.grad_clip, config.grad_clip)
-            eta = config.step_size if step_sizes is None else step_sizes[name]
-            phi[name] = phi[name] - eta * g
+            phi[name] = phi[name] - _step(name, gradients[name], config, step_sizes)
     return phi
+
+
+def adapt_tasks(
+    inner_loss: Callable[[Params, Mapping[str, torch.Tensor], object], torch.Tensor],
+    params: Params,
+    buffers: Mapping[str, torch.Tensor],
+    supports,
+    config: InnerLoopConfig,
+    step_sizes: Params | None = None,
+) -> Params:
+    """`adapt` for B tasks at once: `supports` is a pytree (tensors, tuples) whose tensors have
+    the task as their first dimension. Returns phi of every task: the adapted parameters with
+    a leading task dimension B, the others as they are (shared). The inner loss must be
+    vmap-able: no data-dependent Python control flow, no .item()."""
+    names = _adapted_names(params, config)
+    if not names or config.steps == 0:
+        return dict(params)
+    frozen = {n: v for n, v in params.items() if n not in names}
+
+    def one_task(adapted: Params, support) -> Params:
+        phi = dict(adapted)
+        for _ in range(config.steps):
+            gradients = grad(lambda a: inner_loss({**frozen, **a}, buffers, support))(phi)
+            phi = {name: phi[name] - _step(name, gradients[name], config, step_sizes) for name in names}
+        return phi
+
+    # theta enters unbatched (in_dims None): the first step's forward is one batched call.
+    batched = vmap(one_task, in_dims=(None, 0))({n: params[n] for n in names}, supports)
+    return {**frozen, **batched}
+
+
+def _adapted_names(params: Params, config: InnerLoopConfig) -> list[str]:
+    missing = set(config.adapted or ()) - set(params)
+    if missing:
+        raise KeyError(f"inner loop asked to adapt unknown parameters: {sorted(missing)}")
+    return list(params) if config.adapted is None else [n for n in params if n in config.adapted]
+
+
+def _step(name: str, g: torch.Tensor, config: InnerLoopConfig, step_sizes: Params | None) -> torch.Tensor:
+    if config.first_order:
+        g = g.detach()
+    if config.grad_clip is not None:
+        g = g.clamp(-config.grad_clip, config.grad_clip)
+    return (config.step_size if step_sizes is None else step_sizes[name]) * g
+
+
+# The cores (learned.training.train.task_losses): "loop" (one task at a time), "vmap" (all
+# tasks at once), "auto" (auto_core: by device type and image size).
+MAML_CORES = ("auto", "loop", "vmap")
+# "auto" on CPU batches tasks up to this image side and loops above it: measured with
+# bench/bench_maml_core.py (results/bench/maml_core.json; DAML, 64 channels, 2 shared
+# cores), vmap is faster at 64 px and slower at 128 px, where its batched elementwise and
+# normalisation work outweighs the larger convolutions. On CUDA it batches always (not
+# measured here: no GPU was lent).
+CPU_VMAP_MAX_RESOLUTION = 64
+
+
+def auto_core(device: torch.device | str, resolution: int) -> str:
+    device = torch.device(device)
+    if device.type == "cpu":
+        return "vmap" if resolution <= CPU_VMAP_MAX_RESOLUTION else "loop"
+    return "vmap"
+
+
+def resolve_core(core: str, device: torch.device | str, resolution: int, model=None) -> str:
+    """The core `core` names for images of side `resolution` on `device`; "auto" takes
+    "loop" for a model whose inner loss cannot be batched (`model.batches_tasks` false)."""
+    if core not in MAML_CORES:
+        raise ValueError(f"unknown MAML core '{core}' (known: {', '.join(MAML_CORES)})")
+    batches = getattr(model, "batches_tasks", True)
+    if core == "auto":
+        return auto_core(device, resolution) if batches else "loop"
+    if core == "vmap" and not batches:
+        raise ValueError(f"{type(model).__name__}'s inner loss branches on its data and cannot be batched over "
+                         "tasks: use the loop MAML core (--maml-core loop or auto)")
+    return core
 
 
 def module_params(module: torch.nn.Module) -> tuple[Params, dict[str, torch.Tensor]]:

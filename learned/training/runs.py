@@ -6,14 +6,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from learned.data.dataset import DatasetError
+from learned.data.streaming import EpisodeIndex, StreamSettings, batch_loader, to_device
 from learned.data.task_data import TaskData, enhance_images, sample_meta_batch
 from learned.methods.base import MetaModel
+from learned.training import distributed
+from learned.training.maml import resolve_core
 from learned.config import ConfigError, check_mapping, merged, option
 from learned.methods.registry import DEFAULT_METHOD, build_model, method_entry, method_names
 from learned.training.checkpoint import (
@@ -24,7 +28,7 @@ from learned.training.checkpoint import (
     save_checkpoint,
 )
 from learned.training.evaluation import SUPPORT_DOMAIN, EvalConfig, spread_pairs, swapped_pairs
-from learned.training.train import TrainConfig, evaluate_pairs, meta_loss, pick_device, selection_score
+from learned.training.train import TrainConfig, evaluate_pairs, pick_device, selection_score
 
 
 def load_run(directory: Path) -> tuple[MetaModel, TrainConfig, dict]:
@@ -140,16 +144,27 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
     """Meta-trains spec's method into `out`: checkpoints every `save_every` iterations (and
     RUN/best by validation success), TensorBoard curves in out/tensorboard, a progress bar.
     With `resume`, continues exactly where the run in `out` stopped. `device` (default:
-    spec.device) is where it trains."""
+    spec.device) is where it trains.
+
+    Launched by torchrun with several ranks (learned.training.distributed), each rank computes
+    its share of every meta-batch's tasks and rank 0 alone writes. With
+    `spec.train.loader_workers` > 0 the batches stream from the HDF5 files
+    (learned.data.streaming) instead of a split held in memory."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
     out = Path(out)
+    world = distributed.launched_world()
+    train_config = spec.train
+    distributed.check_divides(train_config.batch, world.size)
     if not resume:
         check_new_run_directory(out)
-    train_config = spec.train
-    data = data or TaskData.load_all(spec.data)
-    device = pick_device(device or spec.device)
+    streaming = train_config.loader_workers > 0
+    if streaming:
+        data = EpisodeIndex.load_all(spec.data)
+    else:
+        data = data or TaskData.load_all(spec.data)
+    device = distributed.device_of(pick_device(device or spec.device), world)
     torch.manual_seed(train_config.seed)
     rng = np.random.default_rng(train_config.seed)
     model = build_model(spec.method, **spec.model).to(device)
@@ -158,7 +173,8 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
         raise ValueError(f"{spec.data[0]} is {data.resolution} px, the run expects {model_config.resolution}")
     if not data.has_demo[train_config.support_domain].any():
         raise ValueError(f"{spec.method} trains on {train_config.support_domain} demos; the data has none")
-    val = TaskData.load(spec.val) if spec.val else None
+    core = resolve_core(train_config.maml_core, device, model_config.resolution, model)
+    val = TaskData.load(spec.val) if spec.val and world.is_main else None
     val_domain = SUPPORT_DOMAIN[val.split] if val else None
     if val is not None and model.needs_demo_actions and val_domain != "robot":
         raise ValueError(f"{spec.method} adapts from a robot demo's actions: validate on a split of robot demos (test3)")
@@ -167,39 +183,70 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
     if resume:
         load_weights(out, model)
         step = load_training_state(out, optimizer, rng)
+        before = load_config(out).get("world_size_of_last_run", 1)
+        if before != world.size and world.is_main:
+            print(f"meta-train: note: the run trained on {before} rank(s) and resumes on {world.size}: the same "
+                  "batches, gradients equal to float rounding, not bit for bit", file=sys.stderr)
     run_config = {
         "method": model_config.method, "model": dataclasses.asdict(model_config), "heads": list(model.output_heads),
         "train": dataclasses.asdict(train_config), "data": [_relative(out, p) for p in spec.data],
         "val": _relative(out, spec.val) if spec.val else None, "device_of_last_run": str(device),
+        "world_size_of_last_run": world.size,
     }
-    writer = SummaryWriter(str(out / "tensorboard"))
-    domain = train_config.support_domain
-    progress = tqdm(total=train_config.iterations, initial=step, desc=model_config.method, unit="it")
-    while step < train_config.iterations:
-        batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
-        if train_config.enhance_images:
-            batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
-        loss = meta_loss(model, batch, train_config.inner, model_config.cl_loss)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        step += 1
-        progress.update(1)
-        progress.set_postfix(loss=f"{loss.item():.3f}")
-        writer.add_scalar("loss/outer", loss.item(), step)
-        if step % train_config.save_every == 0 or step == train_config.iterations:
-            if val is not None:
-                pairs = val.pairs[: train_config.validation_pairs]
-                rates = evaluate_pairs(model, val, pairs, val_domain, train_config.inner, device)
-                for head, rate in rates.items():
-                    writer.add_scalar(f"validation/success_{head}", rate, step)
-                    progress.write(f"step {step}: validation success ({head} head) {rate:.3f}")
-                # RUN/best keeps the weights with the best validation success so far.
-                if selection_score(rates) > best_score(out):
-                    save_checkpoint(out / "best", {**run_config, "validation": rates, "step": step}, model)
-            save_checkpoint(out, run_config, model, optimizer, step, rng)
-    progress.close()
-    writer.close()
+    # A method with a loss across the whole meta-batch (TecNets') needs every task on rank 0.
+    whole_batch = type(model).batch_loss is not MetaModel.batch_loss
+    distributed.start(world, device)
+    try:
+        distributed.broadcast_parameters(model, world)
+        writer = SummaryWriter(str(out / "tensorboard")) if world.is_main else None
+        domain = train_config.support_domain
+        mine = world.tasks(train_config.batch)
+        batches = None
+        if streaming:
+            settings = StreamSettings(train_config.batch, domain, train_config.seed,
+                                      slice(None) if whole_batch else mine,
+                                      train_config.enhance_fraction if train_config.enhance_images else None,
+                                      tuple(train_config.enhance_kinds))
+            batches = iter(batch_loader(data, settings, step, train_config.iterations, train_config.loader_workers))
+        progress = tqdm(total=train_config.iterations, initial=step, desc=model_config.method, unit="it",
+                        disable=not world.is_main)
+        while step < train_config.iterations:
+            if streaming:
+                # The loader reads this rank's tasks only, unless the method needs the whole batch.
+                batch = to_device(next(batches), device)
+                tasks = mine if whole_batch else slice(None)
+            else:
+                batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
+                if train_config.enhance_images:
+                    batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
+                tasks = mine
+            optimizer.zero_grad()
+            loss = distributed.meta_backward(model, batch, tasks, train_config.batch, train_config.inner,
+                                             model_config.cl_loss, core, world)
+            optimizer.step()
+            step += 1
+            if not world.is_main:
+                continue
+            progress.update(1)
+            progress.set_postfix(loss=f"{loss.item():.3f}")
+            writer.add_scalar("loss/outer", loss.item(), step)
+            if step % train_config.save_every == 0 or step == train_config.iterations:
+                if val is not None:
+                    pairs = val.pairs[: train_config.validation_pairs]
+                    rates = evaluate_pairs(model, val, pairs, val_domain, train_config.inner, device)
+                    for head, rate in rates.items():
+                        writer.add_scalar(f"validation/success_{head}", rate, step)
+                        progress.write(f"step {step}: validation success ({head} head) {rate:.3f}")
+                    # RUN/best keeps the weights with the best validation success so far.
+                    if selection_score(rates) > best_score(out):
+                        save_checkpoint(out / "best", {**run_config, "validation": rates, "step": step}, model)
+                save_checkpoint(out, run_config, model, optimizer, step, rng)
+        progress.close()
+        if writer is not None:
+            writer.close()
+        distributed.barrier(world)
+    finally:
+        distributed.stop(world)
 
 
 def _relative(out: Path, path: Path | str) -> str:

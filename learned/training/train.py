@@ -11,7 +11,7 @@ import torch
 from learned.config import option
 from learned.methods.registry import inner_step_size, method_entry
 from learned.training.evaluation import SUCCESS_RADIUS
-from learned.training.maml import InnerLoopConfig, adapt, call, module_params
+from learned.training.maml import MAML_CORES, InnerLoopConfig, adapt, adapt_tasks, call, module_params, resolve_core
 from learned.methods.base import MetaModel, SupportLabels, outer_loss
 from learned.data.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs, check_enhancements
 from perception.calibration import CameraCalibration
@@ -40,6 +40,10 @@ class TrainConfig:
     save_every: int = option(250, "checkpoint and validate every N iterations")
     validation_pairs: int = option(64, "pairs of --val scored at each validation")
     inner: InnerLoopConfig = option(factory=InnerLoopConfig, help="the inner loop")
+    maml_core: str = option("auto", "the MAML core: loop (one task at a time), vmap (all tasks of a meta-batch at "
+                            "once), auto (the faster measured on the device's type); same gradients")
+    loader_workers: int = option(0, "DataLoader worker processes streaming meta-batches from the HDF5 file(s); 0: "
+                                 "the split is loaded into memory")
 
     def __post_init__(self):
         # config.json stores the kinds as a list; one check serves the CLI and a loaded run.
@@ -50,6 +54,10 @@ class TrainConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not self.outer_lr > 0:
             raise ValueError(f"outer_lr must be positive, got {self.outer_lr}")
+        if self.maml_core not in MAML_CORES:
+            raise ValueError(f"maml_core must be one of {', '.join(MAML_CORES)}, got {self.maml_core!r}")
+        if self.loader_workers < 0:
+            raise ValueError(f"loader_workers must be at least 0, got {self.loader_workers}")
 
     @classmethod
     def for_method(cls, method: str, **fields) -> TrainConfig:
@@ -87,9 +95,21 @@ def adapt_to_demo(model: MetaModel, demo: torch.Tensor, labels: SupportLabels | 
     return adapt(_inner_loss(model), params, buffers, (model.read_demo(demo), labels), config), buffers
 
 
-def meta_loss(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str = "cross_entropy") -> torch.Tensor:
+def meta_loss(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str = "cross_entropy",
+              core: str = "loop") -> torch.Tensor:
     """Mean over tasks of the outer loss on the query after adapting to the support, plus the
     method's auxiliary losses (on the support demo, and across the batch)."""
+    return task_losses(model, batch, inner, cl_loss, core).mean() + model.batch_loss(batch.support, batch.query_demo)
+
+
+def task_losses(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str = "cross_entropy",
+                core: str = "loop") -> torch.Tensor:
+    """Each task's loss (B): the outer loss on its query after adapting to its support, plus
+    the method's support loss. `core` (learned.training.maml.MAML_CORES) computes phi one task
+    at a time or all at once; the values and gradients agree to float rounding."""
+    core = resolve_core(core, batch.query.device, batch.query.shape[-1], model)
+    if core == "vmap" and model.adapted_parameter_names() and inner.steps > 0:
+        return _task_losses_batched(model, batch, inner, cl_loss)
     params, buffers = module_params(model)
     losses = []
     for task in range(batch.support.shape[0]):
@@ -99,7 +119,38 @@ def meta_loss(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_los
         outputs = call(model, phi, buffers, batch.query[task : task + 1], demo=demo)
         loss = outer_loss(outputs, batch.place_W[task : task + 1], batch.cell_index[task : task + 1], cl_loss)
         losses.append(loss + call(model, params, buffers, demo, mode="support", support=labels))
-    return torch.stack(losses).mean() + model.batch_loss(batch.support, batch.query_demo)
+    return torch.stack(losses)
+
+
+def _task_losses_batched(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str) -> torch.Tensor:
+    """task_losses with every task adapted and predicted at once (torch.func.vmap over tasks)."""
+    from torch.func import vmap
+
+    params, buffers = module_params(model)
+    count = batch.support.shape[0]
+    labels = batch.support_labels or SupportLabels(batch.place_W.new_full((count, 3), float("nan")),
+                                                   batch.cell_index.new_full((count,), -1))
+    demos = torch.stack([model.read_demo(batch.support[task]) for task in range(count)])
+
+    def inner_loss(theta, buffers, support):
+        demo, place_W, target_cell = support
+        return call(model, theta, buffers, demo, mode="inner", support=SupportLabels(place_W, target_cell))
+
+    config = dataclasses.replace(inner, adapted=model.adapted_parameter_names())
+    phi = adapt_tasks(inner_loss, params, buffers, (demos, labels.place_W, labels.target_cell), config)
+    adapted = {name: phi[name] for name in config.adapted}
+    shared = {name: value for name, value in phi.items() if name not in adapted}
+
+    def query_loss(adapted_phi, query, demo, place_W, cell_index):
+        outputs = call(model, {**shared, **adapted_phi}, buffers, query[None], demo=demo)
+        return outer_loss(outputs, place_W[None], cell_index[None], cl_loss)
+
+    losses = vmap(query_loss)(adapted, batch.query, batch.support, batch.place_W, batch.cell_index)
+    # The support loss reads theta only (and may branch on its labels): one task at a time.
+    support = [call(model, params, buffers, batch.support[task], mode="support",
+                    support=batch.support_labels.task(task) if batch.support_labels is not None else None)
+               for task in range(count)]
+    return losses + torch.stack(support)
 
 
 @torch.no_grad()
