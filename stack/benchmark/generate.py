@@ -29,9 +29,11 @@ MANIFEST = "manifest.json"
 
 
 def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_per_task: int | None = None,
-                   resolution: int = 128, seed: int = 0, workers: int = 1, chunk: int = 8) -> Path:
+                   resolution: int = 128, seed: int = 0, workers: int = 1, chunk: int = 8,
+                   shard: tuple[int, int] | None = None) -> Path:
     """Renders a split into `out` (HDF5), resumably; returns `out`. An `out` already complete
-    with the same settings is left as it is."""
+    with the same settings is left as it is. With `shard` (K, N), only shard K of N of the
+    split's scenes (shard_jobs), for merge_shards to join."""
     from tqdm import tqdm
 
     split = DEFAULT_SPLITS[split_name]
@@ -63,6 +65,9 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
         "num_tasks": split.num_tasks,
         "scenes_per_task": split.scenes_per_task,
     }
+    if shard is not None:
+        check_shard(*shard)
+        file_attrs[SHARD_ATTR] = f"{shard[0]}/{shard[1]}"
     if out.is_file():
         with open_dataset(out) as existing:
             if existing.attrs == file_attrs:
@@ -77,6 +82,8 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
     manifest.write_text(json.dumps(file_attrs))
 
     jobs = jobs_for(split, seed, resolution)
+    if shard is not None:
+        jobs = shard_jobs(jobs, *shard)
     chunks = [jobs[i : i + chunk] for i in range(0, len(jobs), chunk)]
     part_paths = [parts_dir / f"part_{k:06d}.h5" for k in range(len(chunks))]
     todo = [(chunk, path, file_attrs) for chunk, path in zip(chunks, part_paths) if not path.is_file()]
@@ -94,6 +101,85 @@ def generate_split(split_name: str, out: Path, tasks: int | None = None, scenes_
     with open_dataset(out) as dataset:
         print(f"wrote {out}: {len(dataset)} episodes, {split.num_tasks} tasks")
     return out
+
+
+# The file attribute of a shard: "K/N". A merged file has none, as one machine's output.
+SHARD_ATTR = "shard"
+
+
+def check_shard(index: int, count: int) -> None:
+    if count < 1 or not 0 <= index < count:
+        raise ValueError(f"--shard {index}/{count}: the shard index K of K/N must lie in 0..N-1 (N at least 1)")
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """ "K/N" -> (K, N), checked."""
+    index, separator, count = text.partition("/")
+    try:
+        shard = int(index), int(count)
+    except ValueError:
+        raise ValueError(f"--shard {text!r}: expected K/N, e.g. 0/4") from None
+    if not separator:
+        raise ValueError(f"--shard {text!r}: expected K/N, e.g. 0/4")
+    check_shard(*shard)
+    return shard
+
+
+def shard_jobs(jobs: list, index: int, count: int) -> list:
+    """Shard `index` of `count`: a contiguous run of the split's scenes, the runs of all
+    shards in order being the whole split (sizes differ by at most one)."""
+    check_shard(index, count)
+    return jobs[index * len(jobs) // count : (index + 1) * len(jobs) // count]
+
+
+def merge_shards(shards: list[Path], out: Path) -> Path:
+    """Joins the shard files 0/N .. N-1/N of one split's settings, given in any order, into
+    `out`: the same episodes, with the same bytes, as one machine's `generate_split` writes.
+    Shards of other settings, a missing or repeated shard, or an existing `out` are a
+    ValueError before anything is written."""
+    import h5py
+
+    out = Path(out)
+    if out.exists():
+        raise ValueError(f"--merge {out} exists; remove it or name another file")
+    settings, numbers = None, {}
+    for path in map(Path, shards):
+        if not path.is_file():
+            raise ValueError(f"{path}: no such shard file")
+        try:
+            with h5py.File(path, "r") as file:
+                attrs = {key: _plain_attr(value) for key, value in file.attrs.items()}
+        except OSError as error:
+            raise ValueError(f"{path}: not a readable HDF5 file ({error})") from None
+        if SHARD_ATTR not in attrs:
+            raise ValueError(f"{path} is not a shard (no '{SHARD_ATTR}' attribute): make it with make-demos --shard K/N")
+        index, count = parse_shard(attrs.pop(SHARD_ATTR))
+        if settings is None:
+            settings, first, total = attrs, path, count
+        elif attrs != settings or count != total:
+            differing = sorted(k for k in set(attrs) | set(settings) if attrs.get(k) != settings.get(k))
+            raise ValueError(f"{path} and {first} are shards of different settings "
+                             f"({', '.join(differing) or f'{count} against {total} shards'})")
+        if index in numbers:
+            raise ValueError(f"shard {index}/{count} given twice: {numbers[index]} and {path}")
+        numbers[index] = path
+    if settings is None:
+        raise ValueError("--merge needs the shard files to join")
+    missing = sorted(set(range(total)) - set(numbers))
+    if missing:
+        raise ValueError(f"shards {', '.join(f'{k}/{total}' for k in missing)} are missing")
+    merge_files([numbers[k] for k in range(total)], out, settings)
+    with open_dataset(out) as dataset:
+        print(f"wrote {out}: {len(dataset)} episodes from {total} shards")
+    return out
+
+
+def _plain_attr(value):
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 class WorkerDied(RuntimeError):

@@ -24,6 +24,11 @@ def build_parser() -> argparse.ArgumentParser:
     split.add_argument("--seed", type=int, default=0, help="seed of the tasks and scenes (1: the validation splits)")
     split.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="rendering processes")
     split.add_argument("--chunk", type=int, default=8, help="scenes per part file")
+    shards = parser.add_argument_group("sharded generation", "one split made by several machines (docs/dataset.md)")
+    shards.add_argument("--shard", metavar="K/N", help="make shard K of N (0 <= K < N) of the split into --out: a "
+                        "contiguous run of its scenes; --merge joins the N shards")
+    shards.add_argument("--merge", type=Path, nargs="+", metavar="SHARD.h5",
+                        help="join shard files 0/N .. N-1/N of one split into --out, equal to one machine's output")
     inspect_group = parser.add_argument_group("inspect a split")
     inspect_group.add_argument("--inspect", type=Path, metavar="FILE.h5", help="summarise a split and draw a contact sheet")
     inspect_group.add_argument("--sheet", type=Path, help="contact sheet path (default: FILE_sheet.png beside FILE.h5)")
@@ -41,6 +46,8 @@ def main(argv=None) -> int:
     try:
         if args.inspect:
             return inspect(args, argv)
+        if args.merge:
+            return merge(args)
         if not args.split or not args.out:
             raise ValueError("--split and --out are required (or --inspect FILE.h5)")
         return generate(args)
@@ -60,10 +67,20 @@ def main(argv=None) -> int:
 
 
 def generate(args) -> int:
-    from stack.benchmark.generate import generate_split
+    from stack.benchmark.generate import generate_split, parse_shard
 
+    shard = parse_shard(args.shard) if args.shard else None
     generate_split(args.split, args.out, args.tasks, args.scenes_per_task, args.resolution, args.seed,
-                   args.workers, args.chunk)
+                   args.workers, args.chunk, shard=shard)
+    return 0
+
+
+def merge(args) -> int:
+    from stack.benchmark.generate import merge_shards
+
+    if not args.out:
+        raise ValueError("--merge needs --out FILE.h5, the merged split")
+    merge_shards(args.merge, args.out)
     return 0
 
 
