@@ -48,3 +48,14 @@ def test1_file(tmp_path_factory):
 def test2_file(tmp_path_factory):
     """test1_file's task with its support demo in 20 corrupted copies."""
     return _make_split(tmp_path_factory, "test2", 1)
+
+
+@pytest.fixture(scope="session")
+def tiny_train(tmp_path_factory):
+    """A rendered train split for meta-training: 3 tasks, 2 scenes, 32 px."""
+    from stack.cli.make_demos import main as make_demos
+
+    out = tmp_path_factory.mktemp("meta") / "train.h5"
+    assert make_demos(["--split", "train", "--tasks", "3", "--scenes-per-task", "2", "--resolution", "32",
+                       "--out", str(out), "--workers", "1"]) == 0
+    return out

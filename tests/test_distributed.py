@@ -46,12 +46,8 @@ def test_two_ranks_of_four_tasks_give_the_meta_gradient_of_one_rank_of_eight(tmp
 
 
 @pytest.mark.slow
-def test_torchrun_meta_train_finishes_and_resumes_exactly(tmp_path):
-    from stack.cli.make_demos import main as make_demos
-
-    data = tmp_path / "train.h5"
-    assert make_demos(["--split", "train", "--tasks", "3", "--scenes-per-task", "2", "--resolution", "32",
-                       "--out", str(data), "--workers", "1"]) == 0
+def test_torchrun_meta_train_finishes_and_resumes_exactly(tiny_train, tmp_path):
+    data = tiny_train
     meta_train = [str(Path(sys.executable).with_name("meta-train"))]
     common = ["--method", "daml", "--data", str(data), "--batch", "4", "--channels", "8", "--save-every", "2",
               "--seed", "3"]

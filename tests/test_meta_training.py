@@ -16,14 +16,6 @@ from learned.training.train import meta_loss, selection_score
 from stack.cli.make_demos import main as make_demos
 
 
-@pytest.fixture(scope="module")
-def tiny_train(tmp_path_factory):
-    out = tmp_path_factory.mktemp("meta") / "train.h5"
-    assert make_demos(["--split", "train", "--tasks", "3", "--scenes-per-task", "2", "--resolution", "32",
-                       "--out", str(out), "--workers", "1"]) == 0
-    return out
-
-
 def _train(data, out, iterations, extra=()):
     argv = ["--data", str(data), "--out", str(out), "--iterations", str(iterations), "--batch", "2",
             "--channels", "8", "--save-every", "2", "--seed", "3", *extra]

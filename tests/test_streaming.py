@@ -1,0 +1,61 @@
+"""Meta-batches streamed from HDF5 through a DataLoader (learned.data.streaming): the same
+frames and labels as the split held in memory, a rank's share is its slice of the batch,
+and a streamed run resumes exactly."""
+
+import json
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from learned.cli.meta_train import train_main
+from learned.data.streaming import EpisodeIndex, StreamedBatches, StreamSettings, batch_loader, step_pairs
+from learned.data.task_data import TaskData, batch_from_pairs
+
+
+@pytest.fixture
+def train_split(tiny_train):
+    return tiny_train
+
+
+def _same(a, b):
+    for name in ("support", "query", "place_W", "cell_index", "query_demo"):
+        assert torch.equal(getattr(a, name), getattr(b, name)), name
+    assert torch.equal(a.support_labels.target_cell, b.support_labels.target_cell)
+    torch.testing.assert_close(a.support_labels.place_W, b.support_labels.place_W, equal_nan=True)
+
+
+def test_a_streamed_batch_is_the_in_memory_batch_of_its_pairs(train_split):
+    index, memory = EpisodeIndex.load_all([train_split]), TaskData.load(train_split)
+    assert index.task_ids.tolist() == memory.task_ids.tolist()
+    assert index.cell_index.tolist() == memory.cell_index.tolist()
+    assert index.demo_cell["human"].tolist() == memory.demo_cell["human"].tolist()
+    settings = StreamSettings(batch=4, domain="human", seed=5, tasks=slice(None))
+    streamed = StreamedBatches(index, settings)
+    for step in (0, 7):
+        pairs = step_pairs(index, settings, step)
+        _same(streamed[step], batch_from_pairs(memory, pairs, "human", "cpu"))
+        # A rank's share: its slice of the same batch.
+        share = StreamedBatches(index, StreamSettings(4, "human", 5, slice(2, 4)))[step]
+        _same(share, batch_from_pairs(memory, pairs[2:], "human", "cpu"))
+
+
+def test_workers_read_the_same_batches_as_the_main_process(train_split):
+    index = EpisodeIndex.load_all([train_split])
+    settings = StreamSettings(4, "human", 1, slice(None), enhance_fraction=1.0, enhance_kinds=("gaussian_noise",))
+    main = [StreamedBatches(index, settings)[step] for step in range(3, 6)]
+    for one, other in zip(main, batch_loader(index, settings, 3, 6, workers=2)):
+        _same(one, other)
+
+
+def test_a_streamed_run_resumes_exactly(train_split, tmp_path):
+    common = ["--method", "daml", "--data", str(train_split), "--batch", "2", "--channels", "8", "--save-every", "2",
+              "--seed", "3", "--loader-workers", "1"]
+    assert train_main([*common, "--iterations", "4", "--out", str(tmp_path / "straight")]) == 0
+    assert train_main([*common, "--iterations", "2", "--out", str(tmp_path / "pieces")]) == 0
+    assert train_main(["--out", str(tmp_path / "pieces"), "--resume", "--iterations", "4"]) == 0
+    assert json.loads((tmp_path / "pieces/config.json").read_text())["train"]["loader_workers"] == 1
+    straight = load_file(str(tmp_path / "straight/model.safetensors"))
+    pieces = load_file(str(tmp_path / "pieces/model.safetensors"))
+    for name in straight:
+        torch.testing.assert_close(straight[name], pieces[name], rtol=0, atol=0)
