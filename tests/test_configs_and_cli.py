@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from learned.config import ConfigError, as_mapping, check_mapping, dump_yaml, load_yaml, merged
 from learned.methods.registry import DEFAULT_METHOD, inner_step_size, method_names
@@ -188,7 +189,7 @@ def test_every_config_file_loads_and_names_its_command():
     from learned.training.colour_corrector import CorrectorTrainConfig
 
     files = sorted(CONFIGS.glob("*.yaml"))
-    assert [f.name for f in files] == ["colour_corrector.yaml", "gpu.yaml", "shipped.yaml", "table.yaml"]
+    assert [f.name for f in files] == ["colour_corrector.yaml", "paper_gpu.yaml", "shipped.yaml", "table.yaml"]
     for path in files:
         header = [line for line in path.read_text().splitlines() if line.startswith("#")]
         assert header and any(f"--config configs/{path.name}" in line or "table-runs" in line for line in header)
@@ -231,9 +232,29 @@ def test_the_shipped_config_file_is_the_shipped_checkpoints():
 
 
 def test_the_gpu_config_file_is_the_papers():
-    spec = spec_from_mappings(load_yaml(CONFIGS / "gpu.yaml"))
-    assert (spec.model["num_heads"], spec.model["channels"], spec.train.iterations, spec.train.batch,
-            spec.train.outer_lr, spec.device) == (7, 64, 30000, 16, 1e-4, "cuda")
+    spec = spec_from_mappings(load_yaml(CONFIGS / "paper_gpu.yaml"))
+    assert (spec.model["num_heads"], spec.model["channels"], spec.model["resolution"], spec.train.iterations,
+            spec.train.batch, spec.train.outer_lr, spec.device) == (7, 64, 256, 30000, 16, 1e-4, "cuda")
+    assert spec.train.loader_workers > 0  # the 256 px train split streams
+
+
+def test_check_config_validates_the_paper_config_without_data_or_training(capsys, tmp_path):
+    from learned.cli.meta_train import train_main
+    from learned.training.distributed import World
+    from learned.training.runs import check_spec
+
+    assert train_main(["--config", str(CONFIGS / "paper_gpu.yaml"), "--check-config", "--iterations", "1",
+                       "--model-option", "resolution=32", "--channels", "8", "--n", "3"]) == 0
+    report = yaml.safe_load(capsys.readouterr().out)
+    assert report["resolution"] == 32 and report["data_missing"] == ["data256/train.h5"]
+    assert report["cpu_meta_gradient_of_one_task_s"] >= 0
+    spec = spec_from_mappings(load_yaml(CONFIGS / "paper_gpu.yaml"))
+    full = check_spec(spec, World(0, 4, 0), step=False)  # the paper's size: built, not stepped
+    assert (full["resolution"], full["tasks_per_rank"], full["parameters"] > 10**6) == (256, 4, True)
+    with pytest.raises(ValueError, match="does not split"):
+        check_spec(spec, World(0, 3, 0), step=False)
+    assert train_main(["--config", str(CONFIGS / "paper_gpu.yaml"), "--check-config", "--batch", "0"]) == 2
+    assert not list(tmp_path.iterdir())
 
 
 # ------------------------------------------------------------------------------------------------

@@ -13,7 +13,6 @@ from learned.training.maml import InnerLoopConfig
 from learned.methods.mlma_daml import MlmaConfig, MlmaDaml
 from learned.data.task_data import MetaBatch, enhance_images
 from learned.training.train import meta_loss, selection_score
-from stack.cli.make_demos import main as make_demos
 
 
 def _train(data, out, iterations, extra=()):

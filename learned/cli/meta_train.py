@@ -4,6 +4,8 @@
     meta-train --config configs/shipped.yaml --out runs/shipped   # a run config from a file
     meta-train --config configs/table.yaml --method daml --data data128/train.h5 --out runs/daml
     meta-train --config configs/table.yaml --method daml --print-config   # the run config, as YAML
+    meta-train --config configs/paper_gpu.yaml --check-config  # checks it without training
+    torchrun --standalone --nproc_per_node 2 .venv/bin/meta-train --data train.h5 --out runs/r --batch 8
     meta-train --out runs/mlma --resume            # continues exactly where it stopped
     meta-train --out runs/mlma --resume --iterations 4000   # ... and on to 4000 iterations
 
@@ -17,7 +19,7 @@ import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter, add_options, as_mapping, dump_yaml, given_options, load_yaml
-from learned.data.dataset import DatasetError
+from learned.data.dataset import DatasetError, open_dataset
 from learned.data.task_data import TaskData
 from learned.methods.base import MethodConfig
 from learned.methods.registry import (
@@ -31,8 +33,8 @@ from learned.methods.registry import (
 )
 from learned.training.checkpoint import CheckpointError
 from learned.training.distributed import check_divides, launched_world
-from learned.training.runs import (RunSpec, check_new_run_directory, model_options, resume_spec, spec_from_mappings,
-                                   train_run)
+from learned.training.runs import (RunSpec, check_new_run_directory, check_spec, model_options, resume_spec,
+                                   spec_from_mappings, train_run)
 from learned.training.train import TrainConfig
 
 # The MLMA methods' own model options: flag -> (MlmaConfig's field, help).
@@ -47,6 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
                              "data, val, device); the options given here override it")
     parser.add_argument("--print-config", action="store_true",
                         help="print the run config the other options give, as YAML for --config, and exit")
+    parser.add_argument("--check-config", action="store_true",
+                        help="check the run config the other options give without training (the model it builds, "
+                             "the meta-batch over the ranks, the data files when present, one meta-gradient of one "
+                             "random task on CPU) and print what it found as YAML; exit 2 if it cannot run")
     run = parser.add_argument_group("run")
     run.add_argument("--method", choices=method_names(), help=f"the method to train (default: {DEFAULT_METHOD})")
     run.add_argument("--data", type=Path, nargs="+",
@@ -100,13 +106,20 @@ def spec_from_args(args) -> RunSpec:
     return spec_from_mappings(file, _given_mapping(args, file), where=(str(args.config), "command line"))
 
 
-def new_run_spec(args) -> tuple[RunSpec, TaskData]:
-    """spec_from_args, and the run's data (which sets the model's input size)."""
+def new_run_spec(args) -> tuple[RunSpec, TaskData | None]:
+    """spec_from_args, and the run's data (which sets the model's input size); with
+    loader_workers, only the first file's attributes are read (the batches stream)."""
     spec = spec_from_args(args)
     if not spec.data:
         raise ValueError("--data is required for a new run (or 'data' in --config)")
-    data = TaskData.load_all(list(spec.data))
-    spec.model = {"resolution": data.resolution, "grid_size": data.grid_size, **spec.model}
+    if spec.train.loader_workers:
+        with open_dataset(spec.data[0]) as dataset:
+            resolution, grid_size = int(dataset.attrs["resolution"]), int(dataset.attrs["grid_size"])
+        data = None
+    else:
+        data = TaskData.load_all(list(spec.data))
+        resolution, grid_size = data.resolution, data.grid_size
+    spec.model = {"resolution": resolution, "grid_size": grid_size, **spec.model}
     return spec, data
 
 
@@ -119,6 +132,9 @@ def train_main(argv=None) -> int:
     try:
         if args.print_config:
             print(dump_yaml(as_mapping(spec_from_args(args))), end="")
+            return 0
+        if args.check_config:
+            print(dump_yaml(check_spec(spec_from_args(args))), end="")
             return 0
         if args.out is None:
             raise ValueError("--out RUN_DIR is required (the run's directory)")

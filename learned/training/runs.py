@@ -139,6 +139,71 @@ def check_new_run_directory(out: Path) -> None:
         raise ValueError(f"{out} is not empty; use --resume or another --out")
 
 
+def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool = True) -> dict:
+    """What a run of `spec` would train, checked without training: the model its config
+    builds (its size), the split of the meta-batch over `world`'s ranks, the device, the
+    data files (read when present: their resolution must be the model's), the memory of the
+    train split's frames held in memory against streamed. With `step`, one second-order
+    meta-gradient of one random task on CPU at the config's size, timed. A spec that cannot
+    run is a ValueError (ConfigError, DatasetError) naming the field."""
+    import resource
+    import time
+
+    from learned.data.dataset import open_dataset
+    from learned.data.task_data import MetaBatch
+    from learned.methods.base import SupportLabels
+    from learned.training.train import task_losses
+
+    world = world or distributed.launched_world()
+    distributed.check_divides(spec.train.batch, world.size)
+    model_fields = dict(spec.model)
+    present = [Path(p) for p in spec.data if Path(p).is_file()]
+    missing = [str(p) for p in spec.data if not Path(p).is_file()]
+    episodes = 0
+    for path in present:
+        with open_dataset(path) as dataset:
+            resolution, grid = int(dataset.attrs["resolution"]), int(dataset.attrs["grid_size"])
+            episodes += len(dataset)
+        model_fields.setdefault("resolution", resolution)
+        model_fields.setdefault("grid_size", grid)
+        if model_fields["resolution"] != resolution:
+            raise ValueError(f"{path} is {resolution} px; the config's model is {model_fields['resolution']} px")
+    if "resolution" not in model_fields:
+        raise ValueError("the model's resolution is the data's: give model.resolution in the config when the data is absent")
+    model = build_model(spec.method, **model_fields)
+    resolution = model.config.resolution
+    device = pick_device(spec.device)
+    report = {
+        "method": spec.method, "resolution": resolution, "parameters": sum(p.numel() for p in model.parameters()),
+        "iterations": spec.train.iterations, "batch": spec.train.batch, "world_size": world.size,
+        "tasks_per_rank": spec.train.batch // world.size,
+        "maml_core": resolve_core(spec.train.maml_core, device, resolution, model),
+        "device": spec.device, "cuda_available": torch.cuda.is_available(),
+        "data_present": [str(p) for p in present], "data_missing": missing,
+        "loader_workers": spec.train.loader_workers,
+    }
+    if present:
+        # Every episode: query + a human and a robot demo of 3 frames, uint8 RGB.
+        report["train_frames_in_memory_gb"] = round(episodes * 7 * resolution * resolution * 3 / 1e9, 2)
+        report["episodes"] = episodes
+    if spec.train.loader_workers == 0 and not present:
+        report["note"] = "loader_workers 0 loads the whole train split into memory"
+    if step:
+        generator = torch.Generator().manual_seed(0)
+        batch = MetaBatch(support=torch.rand(1, model.config.frames, 3, resolution, resolution, generator=generator),
+                          query=torch.rand(1, 3, resolution, resolution, generator=generator),
+                          place_W=torch.full((1, 3), 0.4), cell_index=torch.zeros(1, dtype=torch.long),
+                          support_labels=SupportLabels(torch.full((1, 3), float("nan")), torch.full((1,), -1)))
+        start = time.perf_counter()
+        loss = task_losses(model, batch, spec.train.inner, model.config.cl_loss, "loop").mean()
+        loss.backward()
+        report["cpu_meta_gradient_of_one_task_s"] = round(time.perf_counter() - start, 2)
+        report["cpu_peak_rss_gb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)
+        if not bool(torch.isfinite(loss)):
+            raise ValueError(f"the config's model gives a non-finite loss ({float(loss)}) on a random task")
+    return report
+
+
 def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None = None,
               data: TaskData | None = None) -> None:
     """Meta-trains spec's method into `out`: checkpoints every `save_every` iterations (and
