@@ -72,3 +72,54 @@ def test_inner_gradient_is_clipped_per_tensor_and_only_adapted_params_move():
     assert (phi["b"] - theta["b"]).abs().max() <= 0.01 + 1e-12
     with pytest.raises(KeyError, match="unknown"):
         adapt(inner_loss, theta, {}, support, InnerLoopConfig(adapted=("nope",)))
+
+
+def test_the_batched_core_adapts_every_task_as_the_loop_does():
+    from learned.training.maml import adapt_tasks
+
+    theta, support, inner_loss, outer_loss = _problem()
+    supports = torch.stack([support, support * 2, -support])
+    for config in (InnerLoopConfig(steps=2, step_size=0.1, grad_clip=0.5), InnerLoopConfig(step_size=0.1, adapted=("w",))):
+        batched = adapt_tasks(inner_loss, theta, {}, supports, config)
+        for task in range(3):
+            one = adapt(inner_loss, theta, {}, supports[task], config)
+            for name in one:
+                value = batched[name][task] if batched[name].dim() > theta[name].dim() else batched[name]
+                torch.testing.assert_close(value, one[name])
+
+
+@pytest.mark.parametrize("method", ["daml", "tar-mil", "tecnets"])
+def test_both_cores_give_the_same_meta_gradient(method):
+    from learned.data.task_data import MetaBatch
+    from learned.methods.base import SupportLabels
+    from learned.methods.registry import build_model
+    from learned.training.train import TrainConfig, meta_loss
+
+    generator = torch.Generator().manual_seed(1)
+    batch = MetaBatch(torch.rand(3, 3, 3, 32, 32, generator=generator), torch.rand(3, 3, 32, 32, generator=generator),
+                      torch.rand(3, 3, generator=generator), torch.randint(0, 64, (3,), generator=generator),
+                      SupportLabels(torch.full((3, 3), float("nan")), torch.tensor([5, -1, 9])),
+                      torch.rand(3, 3, 3, 32, 32, generator=generator))
+    torch.manual_seed(0)
+    model = build_model(method, resolution=32, channels=8)
+    inner = TrainConfig.for_method(method).inner
+    gradients = {}
+    for core in ("loop", "vmap"):
+        model.zero_grad()
+        meta_loss(model, batch, inner, core=core).backward()
+        gradients[core] = torch.cat([p.grad.flatten() for p in model.parameters() if p.grad is not None])
+    scale = gradients["loop"].abs().max()
+    assert scale > 0 and (gradients["vmap"] - gradients["loop"]).abs().max() <= 1e-5 * scale
+
+
+def test_auto_picks_the_core_by_device_and_size_and_never_batches_a_branching_method():
+    from learned.methods.registry import build_model
+    from learned.training.maml import resolve_core
+
+    daml, mlma = build_model("daml", resolution=32, channels=8), build_model("mlma-daml++", resolution=32, channels=8)
+    assert resolve_core("auto", "cpu", 64, daml) == "vmap" and resolve_core("auto", "cpu", 128, daml) == "loop"
+    assert resolve_core("auto", "cuda", 256, daml) == "vmap" and resolve_core("auto", "cuda", 64, mlma) == "loop"
+    with pytest.raises(ValueError, match="cannot be batched"):
+        resolve_core("vmap", "cpu", 64, mlma)
+    with pytest.raises(ValueError, match="unknown MAML core"):
+        resolve_core("fast", "cpu", 64, daml)
