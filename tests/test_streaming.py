@@ -59,3 +59,19 @@ def test_a_streamed_run_resumes_exactly(train_split, tmp_path):
     pieces = load_file(str(tmp_path / "pieces/model.safetensors"))
     for name in straight:
         torch.testing.assert_close(straight[name], pieces[name], rtol=0, atol=0)
+
+
+@pytest.mark.slow
+def test_the_prepared_paper_run_trains_at_tiny_sizes_on_cpu_and_resumes(tiny_train, tmp_path, monkeypatch, capsys):
+    import importlib
+    from pathlib import Path
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "bench"))
+    run = importlib.import_module("run_paper_config").main
+    tiny = ["--set", "model.resolution=32", "--set", "model.channels=8", "--set", "model.num_heads=3",
+            "--set", "train.batch=2", "--set", "train.loader_workers=1", "--device", "cpu"]
+    assert run(["--data", str(tiny_train), "--out", str(tmp_path / "run"), "--iterations", "2", *tiny]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert first["metrics"]["iterations_run"] == 2 and first["metrics"]["tasks_per_second"] > 0
+    assert run(["--data", str(tiny_train), "--out", str(tmp_path / "run"), "--iterations", "1", "--device", "cpu"]) == 0
+    assert json.loads(capsys.readouterr().out)["settings"]["resumed_from_step"] == 2
