@@ -113,7 +113,8 @@ def test_the_closed_loop_table_is_rebuilt_from_the_committed_documents(tmp_path)
 
 
 @pytest.mark.parametrize("name, kind", [("pick_to_bin", "bench-pick-to-bin"), ("learned", "bench-learned"),
-                                        ("demos", "bench-demos")])
+                                        ("demos", "bench-demos"), ("maml_core", "bench-maml-core"),
+                                        ("distributed", "bench-distributed"), ("stream_memory", "bench-stream-memory")])
 def test_the_committed_benchmark_results_are_documents(name, kind):
     (document,) = read_documents(ROOT / f"results/bench/{name}.json")
     _assert_document(document, kind)
