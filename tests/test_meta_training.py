@@ -13,15 +13,6 @@ from learned.training.maml import InnerLoopConfig
 from learned.methods.mlma_daml import MlmaConfig, MlmaDaml
 from learned.data.task_data import MetaBatch, enhance_images
 from learned.training.train import meta_loss, selection_score
-from stack.cli.make_demos import main as make_demos
-
-
-@pytest.fixture(scope="module")
-def tiny_train(tmp_path_factory):
-    out = tmp_path_factory.mktemp("meta") / "train.h5"
-    assert make_demos(["--split", "train", "--tasks", "3", "--scenes-per-task", "2", "--resolution", "32",
-                       "--out", str(out), "--workers", "1"]) == 0
-    return out
 
 
 def _train(data, out, iterations, extra=()):

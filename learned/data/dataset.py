@@ -49,6 +49,8 @@ FILE_ATTRS = ("schema_version", "split", "resolution", "grid_size", "seed", "num
 # Schema 2's additions: fields a version-1 file lacks, and the file attribute `track`.
 _VERSION_2_FIELDS = ("bins_pattern", "object_pose", "object_size", "object_rgba", "object_shape")
 _VERSION_2_ATTRS = ("track",)
+# Set on a shard of a split (make-demos --shard K/N) until make-demos --merge joins them.
+_OPTIONAL_ATTRS = ("shard",)
 
 
 class DatasetError(UserError):
@@ -108,7 +110,8 @@ class DemoDataset:
     def __init__(self, path: Path, file: h5py.File):
         self.path = path
         self._file = file
-        self.attrs = {key: _plain(file.attrs[key]) for key in FILE_ATTRS + _VERSION_2_ATTRS if key in file.attrs}
+        self.attrs = {key: _plain(file.attrs[key]) for key in FILE_ATTRS + _VERSION_2_ATTRS + _OPTIONAL_ATTRS
+                      if key in file.attrs}
         self.attrs.setdefault("track", "paper")
         self.episode_names = sorted(file["episodes"])
 
@@ -133,6 +136,15 @@ class DemoDataset:
                 value = group[name][()]
                 values[name] = [v.decode() for v in value] if EPISODE_FIELDS[name][0] == "S" else value
         return values
+
+    def has_field(self, name: str) -> np.ndarray:
+        """Whether each episode holds the (optional) field `name`, without reading it."""
+        return np.array([name in self._file["episodes"][episode] for episode in self.episode_names])
+
+    def fields(self, index: int, names: tuple[str, ...]) -> dict:
+        """The fields `names` of one episode that it holds, without its other fields or checks."""
+        group = self._file["episodes"][self.episode_names[index]]
+        return {name: group[name][()] for name in names if name in group}
 
     def episode(self, index: int) -> dict:
         group = self._file["episodes"][self.episode_names[index]]

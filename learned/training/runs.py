@@ -6,14 +6,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from learned.data.dataset import DatasetError
+from learned.data.streaming import EpisodeIndex, StreamSettings, batch_loader, to_device
 from learned.data.task_data import TaskData, enhance_images, sample_meta_batch
 from learned.methods.base import MetaModel
+from learned.training import distributed
+from learned.training.maml import resolve_core
 from learned.config import ConfigError, check_mapping, merged, option
 from learned.methods.registry import DEFAULT_METHOD, build_model, method_entry, method_names
 from learned.training.checkpoint import (
@@ -24,7 +28,7 @@ from learned.training.checkpoint import (
     save_checkpoint,
 )
 from learned.training.evaluation import SUPPORT_DOMAIN, EvalConfig, spread_pairs, swapped_pairs
-from learned.training.train import (TrainConfig, check_finite, evaluate_pairs, meta_loss, pick_device, selection_score,
+from learned.training.train import (TrainConfig, check_finite, evaluate_pairs, pick_device, selection_score,
                                     summary_writer)
 from perception.errors import UserError
 
@@ -138,20 +142,96 @@ def check_new_run_directory(out: Path) -> None:
         raise UserError(f"{out} is not empty; use --resume or another --out")
 
 
+def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool = True) -> dict:
+    """What a run of `spec` would train, checked without training: the model its config
+    builds (its size), the split of the meta-batch over `world`'s ranks, the device, the
+    data files (read when present: their resolution must be the model's), the memory of the
+    train split's frames held in memory against streamed. With `step`, one second-order
+    meta-gradient of one random task on CPU at the config's size, timed. A spec that cannot
+    run is a ValueError (ConfigError, DatasetError) naming the field."""
+    import resource
+    import time
+
+    from learned.data.dataset import open_dataset
+    from learned.data.task_data import MetaBatch
+    from learned.methods.base import SupportLabels
+    from learned.training.train import task_losses
+
+    world = world or distributed.launched_world()
+    distributed.check_divides(spec.train.batch, world.size)
+    model_fields = dict(spec.model)
+    present = [Path(p) for p in spec.data if Path(p).is_file()]
+    missing = [str(p) for p in spec.data if not Path(p).is_file()]
+    episodes = 0
+    for path in present:
+        with open_dataset(path) as dataset:
+            resolution, grid = int(dataset.attrs["resolution"]), int(dataset.attrs["grid_size"])
+            episodes += len(dataset)
+        model_fields.setdefault("resolution", resolution)
+        model_fields.setdefault("grid_size", grid)
+        if model_fields["resolution"] != resolution:
+            raise ValueError(f"{path} is {resolution} px; the config's model is {model_fields['resolution']} px")
+    if "resolution" not in model_fields:
+        raise ValueError("the model's resolution is the data's: give model.resolution in the config when the data is absent")
+    model = build_model(spec.method, **model_fields)
+    resolution = model.config.resolution
+    device = pick_device(spec.device)
+    report = {
+        "method": spec.method, "resolution": resolution, "parameters": sum(p.numel() for p in model.parameters()),
+        "iterations": spec.train.iterations, "batch": spec.train.batch, "world_size": world.size,
+        "tasks_per_rank": spec.train.batch // world.size,
+        "maml_core": resolve_core(spec.train.maml_core, device, resolution, model),
+        "device": spec.device, "cuda_available": torch.cuda.is_available(),
+        "data_present": [str(p) for p in present], "data_missing": missing,
+        "loader_workers": spec.train.loader_workers,
+    }
+    if present:
+        # Every episode: query + a human and a robot demo of 3 frames, uint8 RGB.
+        report["train_frames_in_memory_gb"] = round(episodes * 7 * resolution * resolution * 3 / 1e9, 2)
+        report["episodes"] = episodes
+    if spec.train.loader_workers == 0 and not present:
+        report["note"] = "loader_workers 0 loads the whole train split into memory"
+    if step:
+        generator = torch.Generator().manual_seed(0)
+        batch = MetaBatch(support=torch.rand(1, model.config.frames, 3, resolution, resolution, generator=generator),
+                          query=torch.rand(1, 3, resolution, resolution, generator=generator),
+                          place_W=torch.full((1, 3), 0.4), cell_index=torch.zeros(1, dtype=torch.long),
+                          support_labels=SupportLabels(torch.full((1, 3), float("nan")), torch.full((1,), -1)))
+        start = time.perf_counter()
+        loss = task_losses(model, batch, spec.train.inner, model.config.cl_loss, "loop").mean()
+        loss.backward()
+        report["cpu_meta_gradient_of_one_task_s"] = round(time.perf_counter() - start, 2)
+        report["cpu_peak_rss_gb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)
+        if not bool(torch.isfinite(loss)):
+            raise ValueError(f"the config's model gives a non-finite loss ({float(loss)}) on a random task")
+    return report
+
+
 def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None = None,
               data: TaskData | None = None) -> None:
     """Meta-trains spec's method into `out`: checkpoints every `save_every` iterations (and
     RUN/best by validation success), TensorBoard curves in out/tensorboard, a progress bar.
     With `resume`, continues exactly where the run in `out` stopped. `device` (default:
-    spec.device) is where it trains."""
+    spec.device) is where it trains.
+
+    Launched by torchrun with several ranks (learned.training.distributed), each rank computes
+    its share of every meta-batch's tasks and rank 0 alone writes. With
+    `spec.train.loader_workers` > 0 the batches stream from the HDF5 files
+    (learned.data.streaming) instead of a split held in memory."""
     from tqdm import tqdm
 
     out = Path(out)
+    world = distributed.launched_world()
+    train_config = spec.train
+    distributed.check_divides(train_config.batch, world.size)
     if not resume:
         check_new_run_directory(out)
-    train_config = spec.train
-    data = data or TaskData.load_all(spec.data)
-    device = pick_device(device or spec.device)
+    streaming = train_config.loader_workers > 0
+    if streaming:
+        data = EpisodeIndex.load_all(spec.data)
+    else:
+        data = data or TaskData.load_all(spec.data)
+    device = distributed.device_of(pick_device(device or spec.device), world)
     torch.manual_seed(train_config.seed)
     rng = np.random.default_rng(train_config.seed)
     model = build_model(spec.method, **spec.model).to(device)
@@ -160,7 +240,8 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
         raise UserError(f"{spec.data[0]} is {data.resolution} px, the run expects {model_config.resolution}")
     if not data.has_demo[train_config.support_domain].any():
         raise UserError(f"{spec.method} trains on {train_config.support_domain} demos; the data has none")
-    val = TaskData.load(spec.val) if spec.val else None
+    core = resolve_core(train_config.maml_core, device, model_config.resolution, model)
+    val = TaskData.load(spec.val) if spec.val and world.is_main else None
     val_domain = SUPPORT_DOMAIN[val.split] if val else None
     if val is not None and model.needs_demo_actions and val_domain != "robot":
         raise UserError(f"{spec.method} adapts from a robot demo's actions: validate on a split of robot demos (test3)")
@@ -169,25 +250,54 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
     if resume:
         load_weights(out, model)
         step = load_training_state(out, optimizer, rng)
+        before = load_config(out).get("world_size_of_last_run", 1)
+        if before != world.size and world.is_main:
+            print(f"meta-train: note: the run trained on {before} rank(s) and resumes on {world.size}: the same "
+                  "batches, gradients equal to float rounding, not bit for bit", file=sys.stderr)
     run_config = {
         "method": model_config.method, "model": dataclasses.asdict(model_config), "heads": list(model.output_heads),
         "train": dataclasses.asdict(train_config), "data": [_relative(out, p) for p in spec.data],
         "val": _relative(out, spec.val) if spec.val else None, "device_of_last_run": str(device),
+        "world_size_of_last_run": world.size,
     }
-    writer = summary_writer(out, step if resume else None)
-    domain = train_config.support_domain
-    progress = tqdm(total=train_config.iterations, initial=step, desc=model_config.method, unit="it")
+    # A method with a loss across the whole meta-batch (TecNets') needs every task on rank 0.
+    whole_batch = type(model).batch_loss is not MetaModel.batch_loss
+    distributed.start(world, device)
     try:
+        distributed.broadcast_parameters(model, world)
+        writer = summary_writer(out, step if resume else None) if world.is_main else None
+        domain = train_config.support_domain
+        mine = world.tasks(train_config.batch)
+        batches = None
+        if streaming:
+            settings = StreamSettings(train_config.batch, domain, train_config.seed,
+                                      slice(None) if whole_batch else mine,
+                                      train_config.enhance_fraction if train_config.enhance_images else None,
+                                      tuple(train_config.enhance_kinds))
+            batches = iter(batch_loader(data, settings, step, train_config.iterations, train_config.loader_workers))
+        progress = tqdm(total=train_config.iterations, initial=step, desc=model_config.method, unit="it",
+                        disable=not world.is_main)
         while step < train_config.iterations:
-            batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
-            if train_config.enhance_images:
-                batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
-            loss = meta_loss(model, batch, train_config.inner, model_config.cl_loss)
-            check_finite(step + 1, out, loss=loss)
+            if streaming:
+                # The loader reads this rank's tasks only, unless the method needs the whole batch.
+                batch = to_device(next(batches), device)
+                tasks = mine if whole_batch else slice(None)
+            else:
+                batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
+                if train_config.enhance_images:
+                    batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
+                tasks = mine
             optimizer.zero_grad()
-            loss.backward()
+            loss = distributed.meta_backward(model, batch, tasks, train_config.batch, train_config.inner,
+                                             model_config.cl_loss, core, world)
+            if world.size == 1:
+                check_finite(step + 1, out, loss=loss)
             optimizer.step()
             step += 1
+            if world.size > 1:  # every rank holds the same weights: all stop together
+                check_finite(step, out, model=model)
+            if not world.is_main:
+                continue
             progress.update(1)
             progress.set_postfix(loss=f"{loss.item():.3f}")
             writer.add_scalar("loss/outer", loss.item(), step)
@@ -203,9 +313,12 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
                     if selection_score(rates) > best_score(out):
                         save_checkpoint(out / "best", {**run_config, "validation": rates, "step": step}, model, step=step)
                 save_checkpoint(out, run_config, model, optimizer, step, rng)
-    finally:
         progress.close()
-        writer.close()
+        if writer is not None:
+            writer.close()
+        distributed.barrier(world)
+    finally:
+        distributed.stop(world)
 
 
 def _relative(out: Path, path: Path | str) -> str:
