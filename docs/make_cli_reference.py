@@ -25,6 +25,7 @@ SUMMARIES = {
     "meta-eval": "a checkpoint's offline success on a split, or Tables I-III from run records",
     "train-colour-corrector": "trains the demo colour corrector that the MLMA methods apply to cast demos",
     "table-runs": "trains and scores every row of Tables I-III for each seed (resumable)",
+    "floor-battery": "the nothing-learned battery on split files, own and swapped demos, into one record and its tables",
 }
 
 

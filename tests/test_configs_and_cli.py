@@ -309,7 +309,7 @@ def console_scripts():
 
 def test_every_console_script_is_listed():
     assert set(console_scripts()) == {"pick-to-bin", "make-demos", "eval-offline", "closed-loop-table", "meta-train",
-                                      "meta-eval", "train-colour-corrector", "table-runs"}
+                                      "meta-eval", "train-colour-corrector", "table-runs", "floor-battery"}
 
 
 def option_lines_without_help(text: str) -> list[str]:

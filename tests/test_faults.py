@@ -408,12 +408,12 @@ def test_a_save_cut_short_after_its_commit_is_completed_on_load(train_file, tmp_
 
 def test_an_internal_bug_keeps_its_traceback(train_file, tmp_path, monkeypatch):
     """Only UserError is a one-line exit 2: a ValueError from a fault of the code propagates."""
-    import learned.training.runs as runs
+    import learned.training.train as train
 
     def bug(*_, **__):
         raise ValueError("an internal bug")
 
-    monkeypatch.setattr(runs, "meta_loss", bug)
+    monkeypatch.setattr(train, "meta_loss", bug)
     with pytest.raises(ValueError, match="an internal bug"):
         train_main([*TINY_RUN, "--data", str(train_file), "--out", str(tmp_path / "r"), "--iterations", "1"])
 
@@ -481,19 +481,19 @@ def test_tensorboard_holds_each_step_once_after_a_replay(train_file, tmp_path):
 def test_a_nan_loss_stops_training_naming_its_step_and_keeps_the_last_checkpoint(train_file, tmp_path, capsys,
                                                                                 monkeypatch):
     """Group 8 (integrity): the loss of step 3 is NaN; exit 1, and step 2's checkpoint still resumes."""
-    import learned.training.runs as runs
+    import learned.training.train as train
 
     run = tmp_path / "run"
     _daml_run(train_file, run, 2)
     before = (run / "model.safetensors").read_bytes()
-    real_loss, calls = runs.meta_loss, []
+    real_loss, calls = train.meta_loss, []
 
     def nan_on_first_call(*args, **kwargs):
         calls.append(1)
         loss = real_loss(*args, **kwargs)
         return loss * float("nan") if len(calls) == 1 else loss
 
-    monkeypatch.setattr(runs, "meta_loss", nan_on_first_call)
+    monkeypatch.setattr(train, "meta_loss", nan_on_first_call)
     capsys.readouterr()
     assert train_main(["--out", str(run), "--resume", "--iterations", "4"]) == 1
     line = _last_error_line(capsys)
@@ -633,7 +633,9 @@ def test_a_second_ctrl_c_while_the_finished_episodes_are_written_stops_at_once(c
     import stack.cli.pick_to_bin as cli
 
     finished = types.SimpleNamespace(success=True, failure_reason=None, goal_W=None, target_bin=0, seed=0,
-                                     planning_time_s=0.0, simulated_time_s=0.0)
+                                     planning_time_s=0.0, simulated_time_s=0.0, state="privileged",
+                                     object_position_error_cm=None, object_yaw_error_deg=None,
+                                     perception_time_s=None, files={})
     calls, seen = [], []
 
     def episode(*_, **__):

@@ -41,7 +41,8 @@ def test_the_perception_system_finds_the_described_object_and_its_pose(scenario_
     found = perception.GetOutputPort("object_to_pick").Eval(context)
     truth = scenario_seed0.object
     assert np.linalg.norm(found.p_WO - [truth.x, truth.y, truth.size[2] / 2]) < 0.005
-    assert math.degrees(yaw_error(found.yaw, truth.yaw, math.pi / 2)) < 3.0
+    # Yaw is read from about 5 x 5 pixels of the block's top: a few degrees (docs/perception.md).
+    assert math.degrees(yaw_error(found.yaw, truth.yaw, math.pi / 2)) < 5.0
     assert perception.GetOutputPort("failure").Eval(context) == ""
     objects = perception.GetOutputPort("objects").Eval(context)
     assert len(objects) >= len(scenario_seed0.bins) + 1

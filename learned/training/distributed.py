@@ -28,11 +28,13 @@ import os
 
 import torch
 
+from perception.errors import UserError
+
 # Environment variables a rank needs for the env:// rendezvous torchrun provides.
 RENDEZVOUS_VARIABLES = ("MASTER_ADDR", "MASTER_PORT")
 
 
-class DistributedError(ValueError):
+class DistributedError(UserError):
     """A launch that cannot train: the message names the variable or setting at fault."""
 
 

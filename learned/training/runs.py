@@ -263,6 +263,7 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
     # A method with a loss across the whole meta-batch (TecNets') needs every task on rank 0.
     whole_batch = type(model).batch_loss is not MetaModel.batch_loss
     distributed.start(world, device)
+    progress = writer = None
     try:
         distributed.broadcast_parameters(model, world)
         writer = summary_writer(out, step if resume else None) if world.is_main else None
@@ -313,11 +314,13 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
                     if selection_score(rates) > best_score(out):
                         save_checkpoint(out / "best", {**run_config, "validation": rates, "step": step}, model, step=step)
                 save_checkpoint(out, run_config, model, optimizer, step, rng)
-        progress.close()
-        if writer is not None:
-            writer.close()
         distributed.barrier(world)
     finally:
+        # Closed before a failure's message is printed, so the bar's last redraw comes first.
+        if progress is not None:
+            progress.close()
+        if writer is not None:
+            writer.close()
         distributed.stop(world)
 
 

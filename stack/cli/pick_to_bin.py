@@ -96,8 +96,10 @@ def camera_for(predictor: GoalPredictor, camera: CameraSpec) -> CameraSpec:
 def scenario_for(args, predictor: GoalPredictor, fixed: Scenario | None, seed: int, task=None) -> Scenario:
     if fixed is not None:
         return dataclasses.replace(fixed, camera=camera_for(predictor, fixed.camera))
-    camera = camera_for(predictor, CameraSpec())
-    return sample_scenario(seed, task=task, camera=camera, held_out=args.appearances == "held-out")
+    # The scene is laid out for the default robot camera, whatever the predictor reads, so a
+    # seed is the same scene for every predictor; only the rendering size follows the predictor.
+    scenario = sample_scenario(seed, task=task, camera=CameraSpec(), held_out=args.appearances == "held-out")
+    return dataclasses.replace(scenario, camera=camera_for(predictor, scenario.camera))
 
 
 def html_path_for(base: Path, seed: int, episodes: int) -> Path:
