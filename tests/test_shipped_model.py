@@ -20,7 +20,8 @@ from stack.sim.station import build_station, set_initial_state
 # Scene seeds chosen as ones the shipped model gets right, with three different target bins;
 # a miss here is a regression of the model, the checkpoint loading or the rendering it sees.
 # On the schema-2 scenes below (held-out hues for every bin, an object of any colour, laid out
-# for its 64 px camera) it is right on 27 of seeds 0-39, so these three are a check of the machinery, not of its rate.
+# for its 64 px camera) it is right on 27 of seeds 0-39, so these three are a check of the
+# machinery, not of its rate.
 SEEDS = (1, 4, 8)
 
 
