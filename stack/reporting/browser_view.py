@@ -97,6 +97,9 @@ def layer_switch_report(html: Path, layers, timeout_s: float = 240.0) -> dict:
     return json.loads(html_text.unescape(match.group(1)))
 
 
+CHROMIUM_ATTEMPTS = 2
+
+
 def _with_script(html: Path, script: str, folder: Path) -> Path:
     page = folder / html.name
     text = html.read_text()
@@ -109,13 +112,18 @@ def _run_chromium(arguments: list[str], page: Path, scratch: Path, timeout_s: fl
     chromium = find_chromium()
     if chromium is None:
         raise BrowserError("no Chromium found (apt-get install -y chromium)")
-    profile = scratch / "profile"
-    profile.mkdir(exist_ok=True)
-    command = [chromium, *_CHROMIUM_FLAGS, f"--user-data-dir={profile}", *arguments, page.as_uri()]
-    try:
-        completed = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired as error:
-        raise BrowserError(f"Chromium took over {timeout_s:.0f} s on {html}") from error
+    # Headless Chromium with a virtual-time budget now and then never exits on a page it has
+    # finished: a run that times out is tried once more, in a fresh profile.
+    for attempt in range(CHROMIUM_ATTEMPTS):
+        profile = scratch / f"profile{attempt}"
+        profile.mkdir(exist_ok=True)
+        command = [chromium, *_CHROMIUM_FLAGS, f"--user-data-dir={profile}", *arguments, page.as_uri()]
+        try:
+            completed = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
+            break
+        except subprocess.TimeoutExpired as error:
+            if attempt + 1 == CHROMIUM_ATTEMPTS:
+                raise BrowserError(f"Chromium took over {timeout_s:.0f} s on {html}, {CHROMIUM_ATTEMPTS} times") from error
     if completed.returncode != 0:
         tail = (completed.stderr or "").strip().splitlines()[-3:]
         raise BrowserError(f"Chromium failed on {html} (exit {completed.returncode}): {' | '.join(tail)}")
