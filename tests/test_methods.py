@@ -41,7 +41,7 @@ def _inner(method):
 
 def test_the_papers_methods_and_baselines_are_registered():
     expected = {"mil", "daml", "daml-linear", "daml-dagger", "daml-star", "tar-mil", "mlma-daml", "mlma-daml-dagger",
-                "mlma-daml++", "mlma-daml++c", "tecnets", "contextual"}
+                "mlma-daml++", "mlma-daml++c", "mlma-daml++-faithful", "tecnets", "contextual"}
     assert set(method_names()) == expected
     assert expected <= set(available_goal_predictors())
 

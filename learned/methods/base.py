@@ -15,6 +15,8 @@ from __future__ import annotations
 import dataclasses
 import torch
 from torch import nn
+
+from learned.methods.layers import ConvNormRelu, add_coordinates, hue_histogram
 from perception.errors import UserError
 
 # Place positions are regressed relative to the middle of the workspace, in decimetres.
@@ -52,6 +54,60 @@ class MethodConfig:
             raise UserError("resolution must be a multiple of 4 with resolution / 4 >= grid_size")
         if self.cl_loss not in ("cross_entropy", "mse"):
             raise UserError("cl_loss must be 'cross_entropy' or 'mse'")
+
+
+# The output heads a policy method (DAML, TaR-MIL, MIL) can be built with: the FCL regression
+# head (F), the M x M grid head (CL, read as the C head), or both (the outer loss sums them).
+POLICY_HEADS = {"F": ("F",), "CL": ("C",), "F+CL": ("F", "C")}
+
+
+@dataclasses.dataclass
+class PolicyConfig(MethodConfig):
+    """The config of a policy method (DamlConfig, MilConfig): MethodConfig's fields and the
+    switches of the factorial (docs/results.md), its output head and its input encoding."""
+
+    head: str = "F"  # one of POLICY_HEADS
+    # The input: RGB (0), or RGB plus a soft hue histogram of this many bins per pixel
+    # (layers.hue_histogram), the hue encoding MLMA-DAML++'s heads read.
+    hue_bins: int = 0
+    hue_saturation_floor: float = 0.4
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.head not in POLICY_HEADS:
+            raise UserError(f"unknown head '{self.head}' for {self.method}; known: {', '.join(POLICY_HEADS)}")
+        if self.hue_bins < 0:
+            raise UserError(f"hue_bins must be at least 0, got {self.hue_bins}")
+        if not 0.0 <= self.hue_saturation_floor < 1.0:
+            raise UserError(f"hue_saturation_floor must lie in [0, 1), got {self.hue_saturation_floor}")
+
+    @property
+    def output_heads(self) -> tuple[str, ...]:
+        return POLICY_HEADS[self.head]
+
+    @property
+    def input_channels(self) -> int:
+        """Channels of the trunk's input: the encoding and two coordinate channels."""
+        return 3 + self.hue_bins + 2
+
+
+def grid_head(channels: int) -> nn.Sequential:
+    """The CL head of a policy: R/4 features -> one logit per location (pooled to M x M by
+    `grid_logits`), as MLMA-DAML++'s CL head decodes its fused map."""
+    return nn.Sequential(ConvNormRelu(channels, channels, 3), nn.Conv2d(channels, 1, 1))
+
+
+def policy_input(images: torch.Tensor, config: PolicyConfig) -> torch.Tensor:
+    """B x 3 x R x R images in [0, 1] -> the trunk's input: the encoding the config names
+    (RGB, with the hue histogram when hue_bins > 0) and the coordinate channels."""
+    if config.hue_bins:
+        images = torch.cat([images, hue_histogram(images, config.hue_bins, config.hue_saturation_floor)], dim=-3)
+    return add_coordinates(images)
+
+
+def grid_logits(head: nn.Module, features: torch.Tensor, grid_size: int) -> torch.Tensor:
+    """B x C x H x W features -> B x M x M logits of the CL head."""
+    return nn.functional.adaptive_avg_pool2d(head(features), grid_size)[:, 0]
 
 
 class MetaModel(nn.Module):

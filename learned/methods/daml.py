@@ -28,14 +28,16 @@ from torch import nn
 from learned.methods.layers import (
     ConvNormRelu,
     TemporalAdaptation,
-    add_coordinates,
     spatial_soft_argmax,
 )
 from learned.methods.base import (
     MetaModel,
-    MethodConfig,
+    PolicyConfig,
     SupportLabels,
+    grid_head,
+    grid_logits,
     hidden_layers,
+    policy_input,
     position_from_features,
 )
 from perception.errors import UserError
@@ -45,7 +47,7 @@ TRUNK_OF_METHOD = {"daml": "plain5", "daml-linear": "plain5", "daml-dagger": "re
 
 
 @dataclasses.dataclass
-class DamlConfig(MethodConfig):
+class DamlConfig(PolicyConfig):
     method: str = "daml"
     fc_hidden: int = 200
     fc_layers: int = 2
@@ -106,15 +108,18 @@ def is_adapted_policy_weight(name: str) -> bool:
 
 
 class Daml(MetaModel):
-    output_heads = ("F",)
-
     def __init__(self, config: DamlConfig):
         super().__init__()
         self.config = config
+        self.output_heads = config.output_heads
         c = config.channels
-        self.trunk = conv_trunk(config.trunk, 3 + 2, c)
+        self.trunk = conv_trunk(config.trunk, config.input_channels, c)
+        # The hidden layers feed the F head and DAML's learned loss (L_psi2 reads them).
         self.hidden = hidden_layers(2 * c, config.fc_hidden, config.fc_layers)
-        self.output = nn.Linear(config.fc_hidden, 3)
+        if "F" in self.output_heads:
+            self.output = nn.Linear(config.fc_hidden, 3)
+        if "C" in self.output_heads:
+            self.grid = grid_head(c)
         self.loss_keypoints = adaptation_loss(self.keypoint_features, config)
         self.loss_hidden = adaptation_loss(config.fc_hidden, config)
 
@@ -126,23 +131,29 @@ class Daml(MetaModel):
         return tuple(name for name, _ in self.named_parameters() if is_adapted_policy_weight(name))
 
     def features(self, images: torch.Tensor) -> torch.Tensor:
-        return self.trunk(add_coordinates(images))
+        return self.trunk(policy_input(images, self.config))
 
     def inner_loss(self, demo: torch.Tensor, support: SupportLabels | None = None) -> torch.Tensor:
-        """Eq. 2 on one demonstration, demo T x 3 x R x R."""
+        """Eq. 2 on one demonstration, demo T x 3 x R x R: the squared norm (a sum) of the
+        learned loss's outputs on the keypoints and on the hidden layer."""
         features = self.features(demo)
         keypoints = self.keypoint_inputs(features)
         hidden = self.hidden(spatial_soft_argmax(features))
-        return (self.loss_keypoints(keypoints.T[None]).pow(2).mean()
-                + self.loss_hidden(hidden.T[None]).pow(2).mean())
+        return (self.loss_keypoints(keypoints.T[None]).pow(2).sum()
+                + self.loss_hidden(hidden.T[None]).pow(2).sum())
 
     def keypoint_inputs(self, features: torch.Tensor) -> torch.Tensor:
         """What L_psi1 reads per frame: the keypoints f (TaR-MIL adds its target descriptor)."""
         return spatial_soft_argmax(features)
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
-        hidden = self.hidden(spatial_soft_argmax(self.features(query)))
-        return {"position": position_from_features(self.output, hidden)}
+        features = self.features(query)
+        outputs = {}
+        if "F" in self.output_heads:
+            outputs["position"] = position_from_features(self.output, self.hidden(spatial_soft_argmax(features)))
+        if "C" in self.output_heads:
+            outputs["grid_logits"] = grid_logits(self.grid, features, self.config.grid_size)
+        return outputs
 
 
 class TarMil(Daml):

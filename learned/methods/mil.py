@@ -18,20 +18,23 @@ import torch
 from torch import nn
 
 from learned.methods.daml import conv_trunk, is_adapted_policy_weight
-from learned.methods.layers import add_coordinates, spatial_soft_argmax
+from learned.methods.layers import spatial_soft_argmax
 from learned.methods.base import (
     POSITION_SCALE,
     MetaModel,
-    MethodConfig,
+    PolicyConfig,
     SupportLabels,
+    grid_head,
+    grid_logits,
     hidden_layers,
+    policy_input,
     position_from_features,
 )
 from perception.errors import UserError
 
 
 @dataclasses.dataclass
-class MilConfig(MethodConfig):
+class MilConfig(PolicyConfig):
     method: str = "mil"
     fc_hidden: int = 200
     fc_layers: int = 2
@@ -44,7 +47,6 @@ class MilConfig(MethodConfig):
 
 
 class Mil(MetaModel):
-    output_heads = ("F",)
     training_domain = "robot"
     needs_demo_actions = True
     batches_tasks = False  # the inner loss checks the demo's actions in Python
@@ -52,19 +54,25 @@ class Mil(MetaModel):
     def __init__(self, config: MilConfig):
         super().__init__()
         self.config = config
+        self.output_heads = config.output_heads
         c = config.channels
-        self.trunk = conv_trunk("plain5", 3 + 2, c)
+        self.trunk = conv_trunk("plain5", config.input_channels, c)
         self.bias_transformation = nn.Parameter(torch.zeros(config.bias_transformation))
         self.hidden = hidden_layers(2 * c + config.bias_transformation, config.fc_hidden, config.fc_layers)
+        # The inner loss always clones the demo's actions through the pre-update F head.
         self.pre_update_head = nn.Linear(config.fc_hidden, 3)
-        self.post_update_head = nn.Linear(config.fc_hidden, 3)
+        if "F" in self.output_heads:
+            self.post_update_head = nn.Linear(config.fc_hidden, 3)
+        if "C" in self.output_heads:
+            # The bias transformation reaches the grid head as a map tiled over the features.
+            self.post_update_grid = grid_head(c + config.bias_transformation)
 
     def adapted_parameter_names(self) -> tuple[str, ...]:
         return tuple(name for name, _ in self.named_parameters()
-                     if is_adapted_policy_weight(name) and not name.startswith("post_update_head"))
+                     if is_adapted_policy_weight(name) and not name.startswith("post_update_"))
 
-    def _hidden(self, images: torch.Tensor) -> torch.Tensor:
-        keypoints = spatial_soft_argmax(self.trunk(add_coordinates(images)))
+    def _hidden(self, features: torch.Tensor) -> torch.Tensor:
+        keypoints = spatial_soft_argmax(features)
         bias = self.bias_transformation.expand(keypoints.shape[0], -1)
         return self.hidden(torch.cat([keypoints, bias], dim=1))
 
@@ -73,8 +81,16 @@ class Mil(MetaModel):
         commanded place position (decimetres squared)."""
         if support is None or not torch.isfinite(support.place_W).all():
             raise UserError("MIL adapts by behaviour cloning and needs a robot demonstration with its actions")
-        predicted = position_from_features(self.pre_update_head, self._hidden(demo))
+        predicted = position_from_features(self.pre_update_head, self._hidden(self.trunk(policy_input(demo, self.config))))
         return ((predicted - support.place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
-        return {"position": position_from_features(self.post_update_head, self._hidden(query))}
+        features = self.trunk(policy_input(query, self.config))
+        outputs = {}
+        if "F" in self.output_heads:
+            outputs["position"] = position_from_features(self.post_update_head, self._hidden(features))
+        if "C" in self.output_heads:
+            bias = self.bias_transformation[None, :, None, None].expand(features.shape[0], -1, *features.shape[2:])
+            outputs["grid_logits"] = grid_logits(self.post_update_grid, torch.cat([features, bias], dim=1),
+                                                 self.config.grid_size)
+        return outputs

@@ -22,6 +22,8 @@ if typing.TYPE_CHECKING:
 # weights with MIL's step, 0.005.
 MLMA_INNER_STEP_SIZE = 50.0
 POLICY_INNER_STEP_SIZE = 0.005
+# The paper's eta (its Eq. 6 and the sentence after it), for the faithful MLMA-DAML++.
+PAPER_INNER_STEP_SIZE = 1e-4
 # What meta-train trains when no method is named, and what the package ships a checkpoint of.
 DEFAULT_METHOD = "mlma-daml++"
 
@@ -51,7 +53,13 @@ BUILTIN_METHODS: dict[str, MethodSpec] = {
                             "MLMA-DAML: n attention heads, weighted inner loss (Eq. 4-6), FCL head", MLMA_INNER_STEP_SIZE),
     "mlma-daml-dagger": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig",
                                    "MLMA-DAML with every head's kernel 3 (the paper's ablation)", MLMA_INNER_STEP_SIZE),
-    "mlma-daml++": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig", "MLMA-DAML++: attention heads, FCL and CL heads (Eq. 4-11)", MLMA_INNER_STEP_SIZE),
+    "mlma-daml++": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig",
+                              "MLMA-DAML++, prototype variant: attention heads, FCL and CL heads (Eq. 4-11); only "
+                              "target prototypes adapt (step 50), designed hue histograms, object-hue prior, corrector "
+                              "and denoiser", MLMA_INNER_STEP_SIZE),
+    "mlma-daml++-faithful": MethodSpec("learned.methods.mlma_faithful", "MlmaDamlFaithful", "MlmaFaithfulConfig",
+                                       "MLMA-DAML++ as the paper writes it: all policy weights adapted, eta 1e-4, "
+                                       "Eq. 9's sum, Eq. 10's squared error, RGB only", PAPER_INNER_STEP_SIZE),
     "mlma-daml++c": MethodSpec(_MLMA, "MlmaDaml", "MlmaConfig", "MLMA-DAML++ with the CL head only (the paper's ablation)", MLMA_INNER_STEP_SIZE),
     "tecnets": MethodSpec(_CONTEXT, "TecNets", "ContextConfig", "TecNets: task embedding of the demo + control net, hinge loss"),
     "contextual": MethodSpec(_CONTEXT, "Contextual", "ContextConfig",

@@ -1,0 +1,108 @@
+"""The factorial's cells (method x head x input) train, the faithful MLMA-DAML++ adapts every
+weight its inner loss reaches, and combinations that do not exist are refused."""
+
+import itertools
+
+import pytest
+import torch
+
+from learned.methods.base import SupportLabels
+from learned.methods.registry import build_model, inner_step_size
+from learned.data.task_data import MetaBatch
+from learned.training.maml import InnerLoopConfig, module_params
+from learned.training.train import adapt_to_demo, meta_loss
+from perception.errors import UserError
+
+R = 32
+POLICY_METHODS = ("daml", "tar-mil", "mil")
+HEADS = ("F", "CL", "F+CL")
+# Each method with each head on RGB, and with the hue encoding on its default head (the full
+# product is the slow variant).
+CELLS = [(m, h, 0) for m in POLICY_METHODS for h in HEADS] + [(m, "CL", 8) for m in POLICY_METHODS]
+ALL_CELLS = [(m, h, b) for m, h, b in itertools.product(POLICY_METHODS, HEADS, (0, 8)) if (m, h, b) not in CELLS]
+
+
+def _batch(tasks=2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return MetaBatch(
+        support=torch.rand(tasks, 3, 3, R, R, generator=g),
+        query=torch.rand(tasks, 3, R, R, generator=g),
+        place_W=torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
+        cell_index=torch.randint(0, 64, (tasks,), generator=g),
+        support_labels=SupportLabels(torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
+                                     torch.randint(0, 64, (tasks,), generator=g)),
+        query_demo=None,
+    )
+
+
+def _loss_after_training(model, steps=6):
+    batch = _batch()
+    inner = InnerLoopConfig(step_size=inner_step_size(model.config.method))
+    optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(steps):
+        loss = meta_loss(model, batch, inner, model.config.cl_loss)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        losses.append(float(loss.detach()))
+    return losses
+
+
+@pytest.mark.parametrize("method,head,hue_bins", CELLS + [pytest.param(*cell, marks=pytest.mark.slow) for cell in ALL_CELLS])
+def test_every_policy_cell_trains_and_its_loss_falls(method, head, hue_bins):
+    torch.manual_seed(0)
+    model = build_model(method, resolution=R, channels=8, head=head, hue_bins=hue_bins)
+    assert model.output_heads == {"F": ("F",), "CL": ("C",), "F+CL": ("F", "C")}[head]
+    assert model.trunk[0].conv.in_channels == 3 + hue_bins + 2
+    losses = _loss_after_training(model)
+    assert losses[-1] < losses[0], losses
+
+
+@pytest.mark.parametrize("method", ["mlma-daml++-faithful", "tecnets", "contextual"])
+def test_the_other_cells_train_and_their_loss_falls(method):
+    torch.manual_seed(0)
+    losses = _loss_after_training(build_model(method, resolution=R, channels=8))
+    assert losses[-1] < losses[0], losses
+
+
+def test_the_faithful_mlma_daml_pp_adapts_every_weight_its_inner_loss_reaches():
+    torch.manual_seed(0)
+    model = build_model("mlma-daml++-faithful", resolution=R, channels=8)
+    assert inner_step_size("mlma-daml++-faithful") == 1e-4
+    assert model.config.cl_loss == "mse" and set(model.output_heads) == {"F", "C"}
+    names = model.adapted_parameter_names()
+    # Every conv of the trunk and of each attention head, weight and bias; no norm, no learned loss.
+    convs = [n for n, _ in model.named_parameters() if n.startswith(("trunk.", "heads.")) and ".conv." in n]
+    assert sorted(names) == sorted(convs) and len(names) == 2 * (2 + model.config.num_heads)
+    theta, _ = module_params(model)
+    phi, _ = adapt_to_demo(model, _batch().support[0], None, InnerLoopConfig(step_size=1e-4), training=False)
+    unchanged = [n for n in names if torch.equal(phi[n], theta[n])]
+    assert not unchanged, unchanged
+    assert all(torch.equal(phi[n], theta[n]) for n in theta if n not in names)
+
+
+def test_the_faithful_inner_loss_is_eq4s_weighted_sum_of_squares():
+    torch.manual_seed(0)
+    model = build_model("mlma-daml++-faithful", resolution=R, channels=8)
+    demo = _batch().support[0]
+    from learned.methods.layers import spatial_soft_argmax
+
+    expected = sum(model.alphas[k] * model.adaptation[k](spatial_soft_argmax(f).T[None]).pow(2).sum()
+                   for k, f in enumerate(model.head_features(demo)))
+    torch.testing.assert_close(model.inner_loss(demo), expected)
+
+
+@pytest.mark.parametrize("fields,message", [
+    ({"head": "grid"}, "unknown head 'grid'"),
+    ({"hue_bins": -1}, "hue_bins must be at least 0"),
+    ({"hue_saturation_floor": 1.0}, "hue_saturation_floor"),
+])
+def test_a_cell_that_does_not_exist_is_refused(fields, message):
+    with pytest.raises(UserError, match=message):
+        build_model("daml", resolution=R, **fields)
+
+
+def test_a_switch_on_a_method_that_cannot_use_it_is_refused():
+    with pytest.raises(TypeError):  # ContextConfig has no head field
+        build_model("tecnets", resolution=R, head="F")
