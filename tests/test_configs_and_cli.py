@@ -23,7 +23,7 @@ SHIPPED = ROOT / "learned" / "checkpoints"
 # The command-line modules whose parsers this project builds (build_parser()).
 PARSERS = ["learned.cli.meta_train", "learned.cli.train_colour_corrector", "learned.cli.table_runs",
            "stack.cli.pick_to_bin", "stack.cli.make_demos", "stack.cli.eval_offline", "stack.cli.closed_loop_table",
-           "learned.cli.meta_eval"]
+           "learned.cli.meta_eval", "learned.cli.factorial_table"]
 
 
 def meta_train_args(*argv):
@@ -40,7 +40,7 @@ def meta_train_args(*argv):
 def test_each_method_trains_and_benchmarks_with_the_registrys_inner_step(method, monkeypatch):
     from learned.cli.meta_train import spec_from_args
 
-    expected = 50.0 if method.startswith("mlma") else 0.005
+    expected = 1e-4 if method == "mlma-daml++-faithful" else 50.0 if method.startswith("mlma") else 0.005
     assert inner_step_size(method) == expected
     assert TrainConfig.for_method(method).inner.step_size == expected
     assert spec_from_args(meta_train_args("--method", method)).train.inner.step_size == expected
@@ -309,7 +309,8 @@ def console_scripts():
 
 def test_every_console_script_is_listed():
     assert set(console_scripts()) == {"pick-to-bin", "make-demos", "eval-offline", "closed-loop-table", "meta-train",
-                                      "meta-eval", "train-colour-corrector", "table-runs", "floor-battery"}
+                                      "meta-eval", "train-colour-corrector", "table-runs", "floor-battery",
+                                      "factorial-table"}
 
 
 def option_lines_without_help(text: str) -> list[str]:

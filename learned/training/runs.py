@@ -305,11 +305,12 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
             if step % train_config.save_every == 0 or step == train_config.iterations:
                 check_finite(step, out, model=model)
                 if val is not None:
-                    pairs = val.pairs[: train_config.validation_pairs]
+                    pairs = validation_pairs(val, train_config.validation_pairs)
                     rates = evaluate_pairs(model, val, pairs, val_domain, train_config.inner, device)
                     for head, rate in rates.items():
                         writer.add_scalar(f"validation/success_{head}", rate, step)
                         progress.write(f"step {step}: validation success ({head} head) {rate:.3f}")
+                    append_validation(out, step, rates, len(pairs))
                     # RUN/best keeps the weights with the best validation success so far.
                     if selection_score(rates) > best_score(out):
                         save_checkpoint(out / "best", {**run_config, "validation": rates, "step": step}, model, step=step)
@@ -322,6 +323,31 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
         if writer is not None:
             writer.close()
         distributed.stop(world)
+
+
+VALIDATION_LOG = "validation.jsonl"
+
+
+def validation_pairs(val: TaskData, count: int) -> list[tuple[int, int]]:
+    """About `count` of the split's pairs, spread over all its tasks (spread_pairs), so that a
+    validation reads every task rather than the first few."""
+    stride = max(1, -(-len(val.pairs) // count))
+    return spread_pairs(val.pairs, val.task_ids, stride)[:count]
+
+
+def append_validation(out: Path, step: int, rates: dict, pairs: int) -> None:
+    """One line of out/validation.jsonl, the run's learning curve; a resumed run first drops
+    the lines of steps it replays."""
+    path = Path(out) / VALIDATION_LOG
+    lines = path.read_text().splitlines() if path.is_file() else []
+    kept = [line for line in lines if line.strip() and json.loads(line)["step"] < step]
+    kept.append(json.dumps({"step": step, "pairs": pairs, "success": rates}))
+    path.write_text("".join(line + "\n" for line in kept))
+
+
+def read_validation(out: Path) -> list[dict]:
+    path = Path(out) / VALIDATION_LOG
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
 def _relative(out: Path, path: Path | str) -> str:

@@ -1,0 +1,89 @@
+"""`factorial-table`: gather scored runs of the factorial (learned.reporting.factorial) into one
+compact JSONL record, and write its table and learning curves from the record.
+
+    factorial-table --run runs/daml_cl_hue --record results/factorial_64px.jsonl
+    factorial-table --record results/factorial_64px.jsonl --floors results/factorial_floors_64px.jsonl \\
+        --markdown docs/results.md --png docs/images/factorial_curves.png
+
+A run directory is scored first, with and without the swapped-demo control, into
+RUN/eval_own.json and RUN/eval_swapped.json:
+
+    meta-eval --checkpoint RUN --data VAL.h5 --json RUN/eval_own.json
+    meta-eval --checkpoint RUN --data VAL.h5 --swap-demos --json RUN/eval_swapped.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from learned.config import HelpFormatter
+from perception.errors import UserError
+
+MARKERS = ("<!-- factorial table: begin -->", "<!-- factorial table: end -->")
+OWN, SWAPPED = "eval_own.json", "eval_swapped.json"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="factorial-table", description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--run", type=Path, nargs="+", default=[], metavar="RUN",
+                        help=f"scored run directories (each with {OWN} and {SWAPPED}) to add to the record")
+    parser.add_argument("--record", type=Path, required=True, help="the JSONL record of the runs (rows of the "
+                        "same label and seed are replaced)")
+    parser.add_argument("--floors", type=Path, help="a floor-battery record of the same split, for the floor rows")
+    parser.add_argument("--table", action="store_true", help="print the table")
+    parser.add_argument("--markdown", type=Path, metavar="PAGE.md", help="write the table between PAGE.md's factorial markers")
+    parser.add_argument("--png", type=Path, help="draw every run's validation curve into this PNG")
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    from learned.reporting import factorial
+
+    try:
+        records = []
+        for run in args.run:
+            documents = []
+            for name in (OWN, SWAPPED):
+                path = run / name
+                if not path.is_file():
+                    raise UserError(f"{path} is missing: score the run with meta-eval first (factorial-table --help)")
+                documents.append(json.loads(path.read_text()))
+            record = factorial.run_record(run, *documents)
+            from learned.training.runs import read_validation
+
+            record["curve"] = [[v["step"], v["success"].get(record["main_head"])] for v in read_validation(run)]
+            records.append(record)
+        if records:
+            factorial.write_records(args.record, records)
+        if not args.record.is_file():
+            raise UserError(f"{args.record} does not exist: give --run RUN ... to make it")
+        everything = factorial.read_records(args.record)
+        floors = []
+        if args.floors:
+            from learned.reporting.battery import read_records
+
+            floors = read_records(args.floors)
+        table = factorial.factorial_markdown(everything, floors)
+        if args.table:
+            print(table)
+        if args.markdown:
+            from learned.reporting.markdown import write_between_markers
+
+            write_between_markers(args.markdown, f"{MARKERS[0]}\n{table}\n{MARKERS[1]}", *MARKERS)
+        if args.png:
+            factorial.plot_curves(everything, args.png, floors)
+    except UserError as error:
+        print(f"factorial-table: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"factorial-table: error: {error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

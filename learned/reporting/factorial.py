@@ -1,0 +1,158 @@
+"""The factorial of learned methods (method x head x input x inner step), each run scored with
+its own demos and with another task's, beside the nothing-learned floors on the same split; one
+compact record per run, the table regenerated from it, and paired tests between rows.
+
+A record (one JSON line) holds the run's cell (method, head, hue bins, designed parts, inner
+step, outer learning rate, iterations, seed), the split it was scored on, and per pair the
+success of its main head (C if it has one, else F), own and swapped, as strings of 0 and 1 in
+the evaluation's pair order, so that any two rows scored on the same pairs can be compared by
+McNemar's exact test without the run directories.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from learned.reporting.intervals import wilson_interval
+from perception.errors import UserError
+
+# What MLMA-DAML++'s prototype variant switches on that no other method has.
+DESIGNED_PARTS = {"mlma-daml++": ("hue histogram", "object-hue prior", "prototype step", "corrector", "denoiser"),
+                  "mlma-daml++c": ("hue histogram", "object-hue prior", "prototype step", "corrector", "denoiser"),
+                  "mlma-daml": ("hue histogram", "object-hue prior", "prototype step", "corrector", "denoiser")}
+
+
+def _bits(document: dict, head: str) -> tuple[str, list[int]]:
+    records = document.get("records") or []
+    if not records:
+        raise UserError(f"{document.get('settings', {}).get('checkpoint')}: the evaluation holds no per-pair records")
+    return "".join("1" if r["success"][head] else "0" for r in records), [int(r["query"]) for r in records]
+
+
+def main_head(heads: list[str]) -> str:
+    return "C" if "C" in heads else "F"
+
+
+def run_record(run: Path, own: dict, swapped: dict, label: str | None = None) -> dict:
+    """The compact record of one run from its config.json and its two meta-eval documents."""
+    config = json.loads((Path(run) / "config.json").read_text())
+    model, train = config["model"], config["train"]
+    head = main_head(config["heads"])
+    own_bits, own_queries = _bits(own, head)
+    swapped_bits, swapped_queries = _bits(swapped, head)
+    if own_queries != swapped_queries:
+        raise UserError(f"{run}: the own-demo and swapped-demo evaluations score different queries")
+    settings = own["settings"]
+    return {
+        "label": label or Path(run).name,
+        "method": config["method"], "head": model.get("head", "+".join(config["heads"])),
+        "hue_bins": model.get("hue_bins", 0), "designed": list(DESIGNED_PARTS.get(config["method"], ())),
+        "inner_step": train["inner"]["step_size"], "inner_steps": train["inner"]["steps"],
+        "outer_lr": train["outer_lr"], "iterations": train["iterations"], "batch": train["batch"],
+        "seed": train["seed"], "channels": model["channels"], "resolution": model["resolution"],
+        "split": settings.get("split"), "data": settings.get("data"), "main_head": head,
+        "own": own_bits, "swapped": swapped_bits, "run": str(run),
+    }
+
+
+def read_records(path: Path) -> list[dict]:
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+
+
+def write_records(path: Path, records: list[dict]) -> None:
+    """Replaces records of the same label and seed, keeps the others."""
+    path = Path(path)
+    old = read_records(path) if path.is_file() else []
+    new = {(r["label"], r["seed"]) for r in records}
+    merged = sorted([r for r in old if (r["label"], r["seed"]) not in new] + records,
+                    key=lambda r: (r["method"], r["label"], r["seed"]))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text("".join(json.dumps(r) + "\n" for r in merged))
+    temporary.replace(path)
+
+
+def rate(bits: str) -> float:
+    return 100.0 * bits.count("1") / len(bits) if bits else float("nan")
+
+
+def mcnemar_exact(a: str, b: str) -> tuple[int, int, float]:
+    """McNemar's exact test on paired outcomes a, b (strings of 0/1 over the same pairs): the
+    discordant counts (a only, b only) and the two-sided p-value of the binomial sign test."""
+    if len(a) != len(b):
+        raise ValueError("paired outcomes of different lengths")
+    only_a = sum(x == "1" and y == "0" for x, y in zip(a, b))
+    only_b = sum(x == "0" and y == "1" for x, y in zip(a, b))
+    n = only_a + only_b
+    if n == 0:
+        return only_a, only_b, 1.0
+    tail = sum(math.comb(n, k) for k in range(min(only_a, only_b) + 1)) / 2**n
+    return only_a, only_b, min(1.0, 2 * tail)
+
+
+def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
+    """The floors (own / swapped on the split the runs were scored on), then one line per
+    run: own demo, swapped demo, their gap and McNemar's p of own against swapped, then each
+    row against the best floor."""
+    lines = []
+    if not records:
+        return "No factorial runs recorded."
+    split_data = {r["data"] for r in records}
+    floor_rows = [f for f in floors if f.get("data") in split_data or not split_data - {None}]
+    pairs = len(records[0]["own"])
+    lines.append(f"Scored on {', '.join(sorted(str(d) for d in split_data))} ({pairs} pairs; validation only). "
+                 "Own demo / swapped demo, % success of the main head (C if the row has one, else F); gap = own - swapped; "
+                 "p: McNemar's exact test of own against swapped on the same pairs.")
+    lines.append("")
+    lines.append("| row | head | input | designed parts | inner step | iterations | seed | own | swapped | gap | p (own vs swapped) |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    for f in floor_rows:
+        own = 100.0 * f["own"][0] / f["own"][1]
+        swapped = 100.0 * f["swapped"][0] / f["swapped"][1]
+        low, high = wilson_interval(*f["own"])
+        lines.append(f"| floor: {f['predictor']} | | | | | | | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
+                     f"{swapped:.1f} | {own - swapped:+.1f} | |")
+    for r in records:
+        own, swapped = rate(r["own"]), rate(r["swapped"])
+        low, high = wilson_interval(r["own"].count("1"), len(r["own"]))
+        _, _, p = mcnemar_exact(r["own"], r["swapped"])
+        shown_input = "RGB + hue" if r["hue_bins"] else "RGB"
+        lines.append(f"| {r['label']} | {r['head']} | {shown_input} | {', '.join(r['designed']) or 'none'} | "
+                     f"{r['inner_step']:g} | {r['iterations']} | {r['seed']} | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
+                     f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = None) -> None:
+    """Every run's validation success (main head) against iteration in one panel, with each
+    run's final own-demo and swapped-demo scores marked at its last iteration and the floors as
+    horizontal lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(9, 5.5))
+    for index, r in enumerate(records):
+        colour = f"C{index % 10}"
+        curve = [(step, 100 * value) for step, value in r.get("curve", []) if value is not None]
+        if curve:
+            axis.plot(*zip(*curve), color=colour, marker=".", label=f"{r['label']} seed {r['seed']}")
+        axis.scatter([r["iterations"]], [rate(r["own"])], color=colour, marker="o", zorder=3)
+        axis.scatter([r["iterations"]], [rate(r["swapped"])], color=colour, marker="x", zorder=3)
+    for floor in floors or []:
+        axis.axhline(100 * floor["own"][0] / floor["own"][1], color="grey", linestyle="--", linewidth=1)
+        axis.annotate(floor["predictor"], (0, 100 * floor["own"][0] / floor["own"][1]), fontsize=7, color="grey")
+    axis.set_xlabel("outer iteration")
+    axis.set_ylabel("validation success within 8 cm (%)")
+    axis.set_title("Learning curves (line: validation pairs during training; o own demo, x swapped demo, all pairs)")
+    axis.set_ylim(0, 100)
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=7, loc="upper left")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -1,0 +1,52 @@
+"""factorial-table: a scored run becomes one compact record (per-pair outcomes kept), and the
+table and learning curves are regenerated from the record alone."""
+
+import json
+
+import pytest
+
+from learned.cli.factorial_table import main as factorial_main
+from learned.cli.meta_eval import main as eval_main
+from learned.cli.meta_train import train_main
+from learned.reporting.factorial import mcnemar_exact, read_records
+from stack.cli.make_demos import main as make_demos
+
+
+def test_mcnemar_exact_counts_discordant_pairs_and_is_two_sided():
+    assert mcnemar_exact("1100", "1100") == (0, 0, 1.0)
+    only_a, only_b, p = mcnemar_exact("1" * 10 + "0" * 10, "0" * 20)
+    assert (only_a, only_b) == (10, 0) and p == pytest.approx(2 / 2**10)
+    assert mcnemar_exact("10", "01")[2] == 1.0
+    with pytest.raises(ValueError):
+        mcnemar_exact("1", "10")
+
+
+def test_a_scored_run_becomes_a_record_and_a_table(tmp_path, capsys):
+    data = tmp_path / "train.h5"
+    assert make_demos(["--split", "train", "--tasks", "3", "--scenes-per-task", "2", "--resolution", "32",
+                       "--out", str(data), "--workers", "1"]) == 0
+    run = tmp_path / "daml_cl"
+    assert train_main(["--method", "daml", "--data", str(data), "--val", str(data), "--out", str(run),
+                       "--iterations", "2", "--batch", "2", "--channels", "8", "--save-every", "1",
+                       "--model-option", "head=CL", "--model-option", "hue_bins=4"]) == 0
+    curve = [json.loads(line) for line in (run / "validation.jsonl").read_text().splitlines()]
+    assert [c["step"] for c in curve] == [1, 2]
+    assert eval_main(["--checkpoint", str(run), "--data", str(data), "--json", str(run / "eval_own.json")]) == 0
+    assert factorial_main(["--run", str(run), "--record", str(tmp_path / "r.jsonl")]) == 2
+    assert "eval_swapped.json is missing" in capsys.readouterr().err
+    assert eval_main(["--checkpoint", str(run), "--data", str(data), "--swap-demos",
+                      "--json", str(run / "eval_swapped.json")]) == 0
+    record = tmp_path / "r.jsonl"
+    assert factorial_main(["--run", str(run), "--record", str(record)]) == 0
+    (row,) = read_records(record)
+    assert row["method"] == "daml" and row["head"] == "CL" and row["hue_bins"] == 4 and row["main_head"] == "C"
+    assert len(row["own"]) == len(row["swapped"]) == 6 and set(row["own"]) <= {"0", "1"}
+    assert [step for step, _ in row["curve"]] == [1, 2]
+    page = tmp_path / "page.md"
+    page.write_text("# Results\n")
+    capsys.readouterr()
+    assert factorial_main(["--record", str(record), "--table", "--markdown", str(page),
+                           "--png", str(tmp_path / "curves.png")]) == 0
+    printed = capsys.readouterr().out
+    assert "| daml_cl | CL | RGB + hue | none |" in printed
+    assert "factorial table: begin" in page.read_text() and (tmp_path / "curves.png").stat().st_size > 0
