@@ -10,13 +10,14 @@ import numpy as np
 
 CHANGE_THRESHOLD = 40  # max channel difference, 0-255
 MIN_SATURATION = 90  # OpenCV HSV
+MIN_VALUE = 60  # OpenCV HSV
 MIN_AREA_FRACTION = 2e-4
 
 
 def changed_saturated_mask(first: np.ndarray, last: np.ndarray) -> np.ndarray:
     difference = np.abs(last.astype(np.int16) - first.astype(np.int16)).max(axis=-1)
     hsv = cv2.cvtColor(np.ascontiguousarray(last), cv2.COLOR_RGB2HSV)
-    return (difference > CHANGE_THRESHOLD) & (hsv[..., 1] > MIN_SATURATION) & (hsv[..., 2] > 60)
+    return (difference > CHANGE_THRESHOLD) & (hsv[..., 1] > MIN_SATURATION) & (hsv[..., 2] > MIN_VALUE)
 
 
 def arrival_pixel(first: np.ndarray, last: np.ndarray) -> np.ndarray | None:

@@ -38,10 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from learned.reporting.battery import battery_markdown, read_records, score_battery, write_records
+    from learned.training.evaluation import check_limit
 
     try:
-        if args.limit is not None and args.limit < 1:
-            raise UserError(f"--limit must be at least 1, got {args.limit}")
+        check_limit(args.limit)
         train = {}
         for item in args.train:
             track, separator, path = item.partition("=")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from perception import demo_change
+
 
 class ConvNormRelu(nn.Module):
     """Conv, then LayerNorm over (C, H, W) with per-channel affine (GroupNorm with one
@@ -179,8 +181,11 @@ def colour_appeared(first: torch.Tensor, last: torch.Tensor, hue: float, pool: i
     return torch.where(cells.max() > 0, cells, arrival_cells(first, last, pool))
 
 
-# What counts as an arrival (as perception.demo_change reads it, in 0-1 units).
-_ARRIVAL_CHANGE, _ARRIVAL_SATURATION, _ARRIVAL_VALUE = 40 / 255, 90 / 255, 60 / 255
+# What counts as an arrival: perception.demo_change's thresholds (0-255) in 0-1 units, so the
+# two readings of a demo's arrival share one rule.
+_ARRIVAL_CHANGE = demo_change.CHANGE_THRESHOLD / 255
+_ARRIVAL_SATURATION = demo_change.MIN_SATURATION / 255
+_ARRIVAL_VALUE = demo_change.MIN_VALUE / 255
 
 
 def arrival_cells(first: torch.Tensor, last: torch.Tensor, pool: int) -> torch.Tensor:

@@ -55,6 +55,12 @@ def evaluation_pairs(dataset: DemoDataset) -> list[tuple[int, int]]:
     return pairs
 
 
+def check_limit(limit: int | None) -> None:
+    """A --limit of pairs (None: all) that scores at least one; UserError otherwise."""
+    if limit is not None and limit < 1:
+        raise UserError(f"--limit must be at least 1, got {limit}")
+
+
 def spread_pairs(pairs: list[tuple[int, int]], task_ids: np.ndarray, stride: int) -> list[tuple[int, int]]:
     """Every `stride`-th pair of each task, the first one moving on by one from task to task.
     A plain pairs[::stride] would not do: test2's 20 copies of a demo cycle through its 6

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from learned.config import HelpFormatter
 from learned.data.dataset import open_dataset
-from learned.training.evaluation import evaluate_offline
+from learned.training.evaluation import check_limit, evaluate_offline
 from learned.reporting.results import OVERALL, command_line, results_document, tally_records, write_document
 from stack.cli.common import add_predictor_options, predictor_from_args, predictor_options
 from learned.cli.messages import one_line
@@ -37,8 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if args.limit is not None and args.limit < 1:
-            raise UserError(f"--limit must be at least 1, got {args.limit}")
+        check_limit(args.limit)
         predictor = predictor_from_args(args)
         with open_dataset(args.data) as dataset:
             split = dataset.attrs["split"]
