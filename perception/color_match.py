@@ -72,12 +72,13 @@ def locate_colour(query: np.ndarray, colour_hsv: np.ndarray, hue_tolerance: floa
     return centre
 
 
+def color_match_pixel(demo_frames: np.ndarray, query: np.ndarray) -> np.ndarray | None:
+    """(u, v) in the query of the largest region of the demonstrated bin's colour, or None."""
+    colour = target_colour_from_demo(demo_frames[-1], demo_frames[0])
+    return None if colour is None else locate_colour(query, colour)
+
+
 def color_match_goal(demo_frames: np.ndarray, query: np.ndarray, calibration: CameraCalibration, plane_z: float):
     """World goal on the bin-top plane, or None when the colour is not found."""
-    colour = target_colour_from_demo(demo_frames[-1], demo_frames[0])
-    if colour is None:
-        return None
-    pixel = locate_colour(query, colour)
-    if pixel is None:
-        return None
-    return calibration.pixel_to_plane(pixel, plane_z)
+    pixel = color_match_pixel(demo_frames, query)
+    return None if pixel is None else calibration.pixel_to_plane(pixel, plane_z)
