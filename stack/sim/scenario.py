@@ -374,12 +374,14 @@ def object_footprint(spec: LooseObjectSpec, margin: float = 0.0) -> np.ndarray:
 
 
 def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Separating-axis test for two convex polygons given as corner arrays."""
-    for polygon in (a, b):
-        edges = np.roll(polygon, -1, axis=0) - polygon
-        for edge in edges:
-            axis = np.array([-edge[1], edge[0]])
-            projection_a, projection_b = a @ axis, b @ axis
-            if projection_a.max() <= projection_b.min() or projection_b.max() <= projection_a.min():
+    """Separating-axis test for two convex polygons given as corner arrays (touching is
+    apart). Plain floats: a scene's sampler asks this tens of thousands of times."""
+    corners_a, corners_b = a.tolist(), b.tolist()
+    for polygon in (corners_a, corners_b):
+        for (x0, y0), (x1, y1) in zip(polygon, polygon[1:] + polygon[:1]):
+            axis_x, axis_y = y0 - y1, x1 - x0
+            projection_a = [x * axis_x + y * axis_y for x, y in corners_a]
+            projection_b = [x * axis_x + y * axis_y for x, y in corners_b]
+            if max(projection_a) <= min(projection_b) or max(projection_b) <= min(projection_a):
                 return False
     return True
