@@ -65,7 +65,8 @@ def build_planning_world(
 ) -> PlanningWorld:
     """With X_GO the object rides in the hand at X_GO; otherwise it stands where it starts.
 
-    Distractors (or, with `perceived`, the seen obstacles) are welded where they stand.
+    Distractors (or, with `perceived`, the seen obstacles) are welded where they stand. The
+    planner asks distances only, so the table and bins carry no hydroelastic representation.
     """
     builder = RobotDiagramBuilder(time_step=0.0)
     plant, scene_graph = builder.plant(), builder.scene_graph()
@@ -77,7 +78,7 @@ def build_planning_world(
             np.minimum([upper], joint.position_upper_limits()),
         )
     if perceived is None:
-        add_static_scene(plant, scenario)
+        add_static_scene(plant, scenario, hydroelastic=False)
         for index, spec in enumerate(scenario.distractors):
             add_loose_object(
                 plant, spec, f"distractor{index}", weld_to=plant.world_frame(),
@@ -85,7 +86,7 @@ def build_planning_world(
             )
         object_spec = scenario.object
     else:
-        add_table(plant, scenario)
+        add_table(plant, scenario, hydroelastic=False)
         for index, box in enumerate(perceived.obstacles):
             plant.RegisterCollisionGeometry(
                 plant.world_body(), RigidTransform(box.centre), Box(*box.size), f"seen{index}",

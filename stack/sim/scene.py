@@ -6,6 +6,7 @@ both see identical geometry.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 
@@ -62,7 +63,7 @@ def add_robot(plant: MultibodyPlant, *, fingers_welded_open: bool = False) -> Ro
     parser = Parser(plant)
     parser.SetAutoRenaming(False)
     (ur5,) = parser.AddModels(str(ur5_urdf_path()))
-    (gripper,) = parser.AddModels(str(GRIPPER_SDF))
+    (gripper,) = parser.AddModelsFromString(_gripper_sdf_text(), "sdf")
     plant.WeldFrames(
         plant.GetFrameByName("tool0", ur5), plant.GetFrameByName("body", gripper), RigidTransform()
     )
@@ -89,6 +90,13 @@ def add_robot(plant: MultibodyPlant, *, fingers_welded_open: bool = False) -> Ro
     return RobotModels(ur5=ur5, gripper=gripper)
 
 
+@functools.cache
+def _gripper_sdf_text() -> str:
+    """The gripper's SDF (it names no files). Parsed from a string it takes a tenth of the
+    time the parser takes on the file."""
+    return GRIPPER_SDF.read_text()
+
+
 def filter_robot_self_collisions(plant: MultibodyPlant, scene_graph, models: RobotModels) -> None:
     """Declares the wrist-cluster self-collision filter (call after Finalize)."""
     manager = scene_graph.collision_filter_manager()
@@ -100,18 +108,46 @@ def filter_robot_self_collisions(plant: MultibodyPlant, scene_graph, models: Rob
         manager.Apply(CollisionFilterDeclaration().ExcludeWithin(geometries))
 
 
-def add_table(plant: MultibodyPlant, scenario: Scenario) -> None:
+@dataclasses.dataclass
+class ScenePiece:
+    """One geometry of the static scene, world frame: drawn in `rgba`, and a collision
+    geometry too when `collides`."""
+
+    name: str
+    X_WG: RigidTransform
+    shape: object
+    rgba: list[float]
+    collides: bool
+
+
+def table_piece(scenario: Scenario) -> ScenePiece:
     length, width = scenario.table_size
     X_WT = RigidTransform([TABLE_NEAR_EDGE_X + length / 2, 0.0, -TABLE_THICKNESS / 2])
-    shape = Box(length, width, TABLE_THICKNESS)
-    plant.RegisterVisualGeometry(plant.world_body(), X_WT, shape, "table", scenario.table_rgba)
-    plant.RegisterCollisionGeometry(plant.world_body(), X_WT, shape, "table", _rigid_properties())
+    return ScenePiece("table", X_WT, Box(length, width, TABLE_THICKNESS), scenario.table_rgba, True)
 
 
-def add_bin(plant: MultibodyPlant, bin_spec: BinSpec, name: str) -> None:
-    """An open-top bin welded to the world: a floor and walls (one panel per edge of a
-    polygonal bin, 16 when round); a striped bin wears two white bands around its walls, and
-    a patterned bin its pattern in white on the floor."""
+def add_table(plant: MultibodyPlant, scenario: Scenario, *, hydroelastic: bool = True) -> None:
+    _register_pieces(plant, [table_piece(scenario)], hydroelastic)
+
+
+def _register_pieces(plant: MultibodyPlant, pieces: list[ScenePiece], hydroelastic: bool) -> None:
+    for piece in pieces:
+        plant.RegisterVisualGeometry(plant.world_body(), piece.X_WG, piece.shape, piece.name, piece.rgba)
+        if piece.collides:
+            plant.RegisterCollisionGeometry(
+                plant.world_body(), piece.X_WG, piece.shape, piece.name, _rigid_properties(hydroelastic)
+            )
+
+
+def add_bin(plant: MultibodyPlant, bin_spec: BinSpec, name: str, *, hydroelastic: bool = True) -> None:
+    """An open-top bin welded to the world (bin_pieces)."""
+    _register_pieces(plant, bin_pieces(bin_spec, name), hydroelastic)
+
+
+def bin_pieces(bin_spec: BinSpec, name: str) -> list[ScenePiece]:
+    """An open-top bin's geometry: a floor and walls (one panel per edge of a polygonal bin,
+    16 when round); a striped bin wears two white bands around its walls, and a patterned
+    bin its pattern in white on the floor."""
     X_WB = bin_pose(bin_spec)
     t, height = bin_spec.wall_thickness, bin_spec.height
     panels = []  # (name, X_BP, size)
@@ -142,18 +178,12 @@ def add_bin(plant: MultibodyPlant, bin_spec: BinSpec, name: str) -> None:
             ("wall_py", RigidTransform([0.0, width / 2 - t / 2, height / 2]), Box(length - 2 * t, t, height)),
             ("wall_ny", RigidTransform([0.0, -width / 2 + t / 2, height / 2]), Box(length - 2 * t, t, height)),
         ]
-    for panel, X_BP, shape in panels:
-        X_WP = X_WB @ X_BP
-        plant.RegisterVisualGeometry(plant.world_body(), X_WP, shape, f"{name}/{panel}", bin_spec.rgba)
-        plant.RegisterCollisionGeometry(
-            plant.world_body(), X_WP, shape, f"{name}/{panel}", _rigid_properties()
-        )
+    pieces = [ScenePiece(f"{name}/{panel}", X_WB @ X_BP, shape, bin_spec.rgba, True) for panel, X_BP, shape in panels]
     if bin_spec.shape == "striped":
-        _add_stripes(plant, bin_spec, name, X_WB)
+        pieces += _stripes(bin_spec, name, X_WB)
     for k, (X_BE, shape) in enumerate(floor_pattern_elements(bin_spec)):
-        plant.RegisterVisualGeometry(
-            plant.world_body(), X_WB @ X_BE, shape, f"{name}/pattern_{k}", PATTERN_RGBA
-        )
+        pieces.append(ScenePiece(f"{name}/pattern_{k}", X_WB @ X_BE, shape, PATTERN_RGBA, False))
+    return pieces
 
 
 def floor_pattern_panel(bin_spec: BinSpec) -> tuple[float, float]:
@@ -200,9 +230,10 @@ def floor_pattern_elements(bin_spec: BinSpec) -> list[tuple[RigidTransform, obje
     return elements
 
 
-def _add_stripes(plant: MultibodyPlant, bin_spec: BinSpec, name: str, X_WB: RigidTransform) -> None:
+def _stripes(bin_spec: BinSpec, name: str, X_WB: RigidTransform) -> list[ScenePiece]:
     length, width, height = bin_spec.length, bin_spec.width, bin_spec.height
     band, offset = 0.012, 0.001
+    pieces = []
     for level, z in enumerate((0.3 * height, 0.7 * height)):
         for side, (center, size) in enumerate(
             (
@@ -212,10 +243,11 @@ def _add_stripes(plant: MultibodyPlant, bin_spec: BinSpec, name: str, X_WB: Rigi
                 ((0.0, -width / 2 - offset, z), (length, 0.002, band)),
             )
         ):
-            plant.RegisterVisualGeometry(
-                plant.world_body(), X_WB @ RigidTransform(center), Box(*size),
-                f"{name}/stripe_{level}_{side}", [0.95, 0.95, 0.95, 1.0],
-            )
+            pieces.append(ScenePiece(
+                f"{name}/stripe_{level}_{side}", X_WB @ RigidTransform(center), Box(*size),
+                [0.95, 0.95, 0.95, 1.0], False,
+            ))
+    return pieces
 
 
 def bin_pose(bin_spec: BinSpec) -> RigidTransform:
@@ -270,17 +302,26 @@ def add_loose_object(
     return body
 
 
-def add_static_scene(plant: MultibodyPlant, scenario: Scenario) -> None:
-    """Table and bins, which never move."""
-    add_table(plant, scenario)
+def add_static_scene(plant: MultibodyPlant, scenario: Scenario, *, hydroelastic: bool = True) -> None:
+    """Table and bins, which never move. Without `hydroelastic` their collision geometry has
+    no hydroelastic representation: enough for distance queries (the planner's plants) and
+    cheaper to build."""
+    _register_pieces(plant, static_scene_pieces(scenario), hydroelastic)
+
+
+def static_scene_pieces(scenario: Scenario) -> list[ScenePiece]:
+    """The table's and the bins' geometry, in the order add_static_scene registers it."""
+    pieces = [table_piece(scenario)]
     for index, bin_spec in enumerate(scenario.bins):
-        add_bin(plant, bin_spec, f"bin{index}")
+        pieces += bin_pieces(bin_spec, f"bin{index}")
+    return pieces
 
 
-def _rigid_properties() -> ProximityProperties:
+def _rigid_properties(hydroelastic: bool = True) -> ProximityProperties:
     properties = ProximityProperties()
     AddContactMaterial(friction=_FRICTION, properties=properties)
-    # The hint is needed by round shapes (a round bin's floor) and ignored by boxes.
-    AddRigidHydroelasticProperties(resolution_hint=0.02, properties=properties)
+    if hydroelastic:
+        # The hint is needed by round shapes (a round bin's floor) and ignored by boxes.
+        AddRigidHydroelasticProperties(resolution_hint=0.02, properties=properties)
     return properties
 

@@ -18,7 +18,6 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 UR5_LINK_MESHES = ("base", "shoulder", "upperarm", "forearm", "wrist1", "wrist2", "wrist3")
 UR5_JOINT_NAMES = (
@@ -81,6 +80,8 @@ def ur5_urdf_path(cache_root: Path | None = None) -> Path:
 
 
 def _convert_description(description_dir: Path, out_dir: Path) -> None:
+    import trimesh  # only the first use converts: a process that finds the cache skips the import
+
     mesh_dir = description_dir / "meshes/ur5"
     visual_elements = {}
     for link_mesh in UR5_LINK_MESHES:
@@ -96,8 +97,10 @@ def _convert_description(description_dir: Path, out_dir: Path) -> None:
 
 def _convert_visual(dae_path: Path, out_dir: Path, link_mesh: str) -> str:
     """Writes one OBJ per material colour and returns the URDF <visual> elements for them."""
+    import trimesh
+
     scene = trimesh.load(dae_path, force="scene")
-    meshes_by_colour: dict[tuple, list[trimesh.Trimesh]] = {}
+    meshes_by_colour: dict[tuple, list] = {}
     for node_name in scene.graph.nodes_geometry:
         transform, geometry_name = scene.graph[node_name]
         mesh = scene.geometry[geometry_name].copy()
