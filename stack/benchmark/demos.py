@@ -19,8 +19,12 @@ import numpy as np
 from pydrake.geometry import (
     Box,
     Capsule,
+    GeometryInstance,
     LightParameter,
+    PerceptionProperties,
     RenderEngineVtkParams,
+    RenderLabel,
+    Rgba,
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
@@ -39,6 +43,8 @@ from stack.sim.scene import (
     add_robot,
     add_static_scene,
     loose_object_resting_pose,
+    loose_object_shape,
+    static_scene_pieces,
 )
 
 HUMAN_CAMERA = CameraSpec(
@@ -111,7 +117,7 @@ def build_render_scene(
     models = add_robot(plant) if with_robot else None
     if look is not None:
         scenario = dataclasses.replace(scenario, table_rgba=look.table_rgba)
-    add_static_scene(plant, scenario)
+    add_static_scene(plant, scenario, hydroelastic=False)
     object_body = add_loose_object(plant, scenario.object, "object")
     for index, spec in enumerate(scenario.distractors):
         add_loose_object(
@@ -120,15 +126,7 @@ def build_render_scene(
         )
     arm_bodies = _add_demonstrator_arm(plant, look) if look is not None else None
     plant.Finalize()
-    params = RenderEngineVtkParams(backend="EGL")
-    if look is not None:
-        params.default_clear_color = look.background_rgb
-        params.lights = [
-            LightParameter(type="directional", direction=look.light_direction, intensity=look.light_intensity,
-                           frame="world"),
-            LightParameter(type="directional", direction=[0.0, 0.0, -1.0], intensity=0.35, frame="camera"),
-        ]
-    camera = add_rgbd_camera(builder, scene_graph, camera_spec, "demo_camera", params)
+    camera = add_rgbd_camera(builder, scene_graph, camera_spec, "demo_camera", renderer_params(look))
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     scene = RenderScene(diagram, plant, context, camera, object_body, models, arm_bodies)
@@ -139,32 +137,126 @@ def build_render_scene(
     return scene
 
 
+def renderer_params(look: HumanLook | None) -> RenderEngineVtkParams:
+    """The renderer of the robot camera (None) or of a human demo's room: its background and
+    lights."""
+    params = RenderEngineVtkParams(backend="EGL")
+    if look is not None:
+        params.default_clear_color = look.background_rgb
+        params.lights = [
+            LightParameter(type="directional", direction=look.light_direction, intensity=look.light_intensity,
+                           frame="world"),
+            LightParameter(type="directional", direction=[0.0, 0.0, -1.0], intensity=0.35, frame="camera"),
+        ]
+    return params
+
+
+class RobotStage:
+    """The robot camera's view, built once and kept for many scenes: the diagram holds the
+    UR5, the gripper and the object's body; each scene's table, bins, object and distractors
+    are registered in the stage's context (visual role only) and removed when the next scene
+    is set. Shapes, poses, colours and draw order are build_render_scene's, so the frames are
+    its frames, without parsing the robot or starting a renderer for every scene."""
+
+    def __init__(self, camera_spec: CameraSpec):
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
+        models = add_robot(plant)
+        inertia = SpatialInertia(1.0, np.zeros(3), UnitInertia.SolidSphere(0.05))
+        object_body = plant.AddRigidBody("object", plant.AddModelInstance("object"), inertia)
+        plant.Finalize()
+        camera = add_rgbd_camera(builder, scene_graph, camera_spec, "demo_camera", renderer_params(None))
+        diagram = builder.Build()
+        self.scene = RenderScene(diagram, plant, diagram.CreateDefaultContext(), camera, object_body, models, None)
+        self._scene_graph = scene_graph
+        self._geometries = []
+
+    def set_scenario(self, scenario: Scenario) -> RenderScene:
+        """The stage holding `scenario`: the robot at its initial positions with the gripper
+        open, the object where it starts."""
+        scene, plant = self.scene, self.scene.plant
+        self._clear()
+        world = plant.world_body()
+        visuals = [(world, piece.X_WG, piece.shape, piece.name, piece.rgba) for piece in static_scene_pieces(scenario)]
+        spec = scenario.object
+        visuals.append((scene.object_body, RigidTransform(), loose_object_shape(spec), "object", spec.rgba))
+        for index, spec in enumerate(scenario.distractors):
+            visuals.append((world, loose_object_resting_pose(spec), loose_object_shape(spec), f"distractor{index}",
+                            spec.rgba))
+        # A context made from a diagram holds a copy of its renderer that draws the geometry
+        # in the reverse of the order of registration; the draw order decides which of two
+        # coincident faces shows, so the stage registers in reverse too.
+        for visual in reversed(visuals):
+            self._add_visual(*visual)
+        plant.SetPositions(scene.plant_context, scene.models.ur5, scenario.ur5_initial_positions)
+        plant.SetPositions(scene.plant_context, scene.models.gripper, np.full(2, GRIPPER_OPEN_HALF_GAP))
+        scene.set_object_pose(loose_object_resting_pose(scenario.object))
+        return scene
+
+    @property
+    def _scene_graph_context(self):
+        return self._scene_graph.GetMyMutableContextFromRoot(self.scene.context)
+
+    def _add_visual(self, body, X_BG, shape, name, rgba) -> None:
+        """What MultibodyPlant.RegisterVisualGeometry registers for the perception role."""
+        plant, context = self.scene.plant, self._scene_graph_context
+        source_id = plant.get_source_id()
+        geometry_id = self._scene_graph.RegisterGeometry(
+            context, source_id, plant.GetBodyFrameIdOrThrow(body.index()), GeometryInstance(X_BG, shape, name)
+        )
+        properties = PerceptionProperties()
+        properties.AddProperty("phong", "diffuse", Rgba(*rgba))
+        properties.AddProperty("label", "id", RenderLabel(int(body.index())))
+        self._scene_graph.AssignRole(context, source_id, geometry_id, properties)
+        self._geometries.append(geometry_id)
+
+    def _clear(self) -> None:
+        context, source_id = self._scene_graph_context, self.scene.plant.get_source_id()
+        for geometry_id in self._geometries:
+            self._scene_graph.RemoveGeometry(context, source_id, geometry_id)
+        self._geometries = []
+
+
+# This process's robot stage, for the robot camera of the scenes it renders.
+_ROBOT_STAGE: dict[str, RobotStage] = {}
+
+
+def robot_stage(scenario: Scenario) -> RenderScene:
+    """The robot camera's render scene of `scenario`, on this process's stage for its camera."""
+    key = repr(scenario.camera)
+    if key not in _ROBOT_STAGE:
+        _ROBOT_STAGE.clear()
+        _ROBOT_STAGE[key] = RobotStage(scenario.camera)
+    return _ROBOT_STAGE[key].set_scenario(scenario)
+
+
 def _add_demonstrator_arm(plant, look: HumanLook) -> dict:
     """Visual-only bodies: upper arm and forearm (sleeve), hand with four fingers and a thumb."""
     inertia = SpatialInertia(1.0, np.zeros(3), UnitInertia.SolidSphere(0.05))
-    bodies = {}
     instance = plant.AddModelInstance("demonstrator")
-    for name, radius, length, rgba in (
-        ("upper_arm", 0.045, _UPPER_ARM_LENGTH, look.sleeve_rgba),
-        ("forearm", 0.037, _FOREARM_LENGTH, look.sleeve_rgba),
-    ):
-        body = plant.AddRigidBody(name, instance, inertia)
-        plant.RegisterVisualGeometry(body, RigidTransform(), Capsule(radius, length), name, rgba)
-        bodies[name] = body
-    hand = plant.AddRigidBody("hand", instance, inertia)
+    bodies = {name: plant.AddRigidBody(name, instance, inertia) for name in ("upper_arm", "forearm", "hand")}
+    for body_name, X_BG, shape, name, rgba in _demonstrator_arm_pieces(look):
+        plant.RegisterVisualGeometry(bodies[body_name], X_BG, shape, name, rgba)
+    return bodies
+
+
+def _demonstrator_arm_pieces(look: HumanLook) -> list[tuple]:
+    """(body, X_BG, shape, name, rgba) of the arm's geometry: capsules for the upper arm and
+    forearm (sleeve); the hand's palm, four fingers, thumb and wrist (skin)."""
+    pieces = [
+        ("upper_arm", RigidTransform(), Capsule(0.045, _UPPER_ARM_LENGTH), "upper_arm", look.sleeve_rgba),
+        ("forearm", RigidTransform(), Capsule(0.037, _FOREARM_LENGTH), "forearm", look.sleeve_rgba),
+    ]
     skin = look.skin_rgba
     # Hand frame: origin at the palm centre, x towards the finger tips, z up off the back.
-    plant.RegisterVisualGeometry(hand, RigidTransform(), Box(0.09, 0.08, 0.03), "palm", skin)
+    pieces.append(("hand", RigidTransform(), Box(0.09, 0.08, 0.03), "palm", skin))
     for k, y in enumerate((-0.03, -0.01, 0.01, 0.03)):
         X_HF = RigidTransform(RollPitchYaw(0.0, math.radians(120), 0.0), [0.055, y, -0.02])
-        plant.RegisterVisualGeometry(hand, X_HF, Capsule(0.009, 0.05), f"finger{k}", skin)
+        pieces.append(("hand", X_HF, Capsule(0.009, 0.05), f"finger{k}", skin))
     X_HT = RigidTransform(RollPitchYaw(math.radians(60), 0.0, 0.0), [0.01, -0.05, -0.025])
-    plant.RegisterVisualGeometry(hand, X_HT, Capsule(0.011, 0.045), "thumb", skin)
-    plant.RegisterVisualGeometry(
-        hand, RigidTransform([-0.06, 0.0, 0.0]), Capsule(0.03, 0.03), "wrist", skin
-    )
-    bodies["hand"] = hand
-    return bodies
+    pieces.append(("hand", X_HT, Capsule(0.011, 0.045), "thumb", skin))
+    pieces.append(("hand", RigidTransform([-0.06, 0.0, 0.0]), Capsule(0.03, 0.03), "wrist", skin))
+    return pieces
 
 
 def _pose_demonstrator_arm(scene: RenderScene, p_WHand: np.ndarray) -> None:
@@ -231,7 +323,7 @@ def render_robot_demo_and_query(
     plan = scene_plan.plan
     if not plan.success:
         raise DemoFailure(str(plan.failure))
-    scene = build_render_scene(scenario, scenario.camera, with_robot=True)
+    scene = robot_stage(scenario)
     plant, context, models = scene.plant, scene.plant_context, scene.models
     query = scene.render()
     transfer = next(s.trajectory for s in plan.segments if s.name == "transfer")
@@ -250,7 +342,7 @@ def render_robot_demo_and_query(
 
 
 def render_query_only(scenario: Scenario) -> np.ndarray:
-    return build_render_scene(scenario, scenario.camera, with_robot=True).render()
+    return robot_stage(scenario).render()
 
 
 def place_position(scenario: Scenario, options: PickPlaceOptions = PickPlaceOptions()) -> np.ndarray:
