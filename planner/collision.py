@@ -12,7 +12,7 @@ from planner.world import PlanFailure, PlanningWorld
 def sample_times(trajectory, max_joint_step: float) -> np.ndarray:
     """Times close enough that no joint moves more than max_joint_step between two."""
     coarse = np.linspace(trajectory.start_time(), trajectory.end_time(), 50)
-    positions = np.column_stack([trajectory.value(t) for t in coarse])
+    positions = trajectory.vector_values(coarse)
     travel = np.abs(np.diff(positions, axis=1)).max()
     count = int(np.ceil(49 * travel / max_joint_step)) + 2
     return np.linspace(trajectory.start_time(), trajectory.end_time(), max(count, 2))
@@ -38,14 +38,17 @@ def check_trajectory_collision_free(
 
 def check_trajectory_limits(trajectory, limits: JointLimits, tolerance: float = 1e-6) -> PlanFailure | None:
     times = np.linspace(trajectory.start_time(), trajectory.end_time(), 200)
-    velocity = trajectory.MakeDerivative(1)
-    acceleration = trajectory.MakeDerivative(2)
-    for t in times:
-        q, v, a = (f.value(t).ravel() for f in (trajectory, velocity, acceleration))
-        if np.any(q < limits.position_lower - tolerance) or np.any(q > limits.position_upper + tolerance):
-            return PlanFailure("solver_failed", f"position limit exceeded at t = {t:.2f} s")
-        if np.any(np.abs(v) > limits.velocity * (1 + 1e-3) + tolerance):
-            return PlanFailure("solver_failed", f"velocity limit exceeded at t = {t:.2f} s")
-        if np.any(np.abs(a) > limits.acceleration * (1 + 1e-3) + tolerance):
-            return PlanFailure("solver_failed", f"acceleration limit exceeded at t = {t:.2f} s")
-    return None
+    q, v, a = (
+        f.vector_values(times).T for f in (trajectory, trajectory.MakeDerivative(1), trajectory.MakeDerivative(2))
+    )
+    exceeded = (
+        ("position", np.any((q < limits.position_lower - tolerance) | (q > limits.position_upper + tolerance), axis=1)),
+        ("velocity", np.any(np.abs(v) > limits.velocity * (1 + 1e-3) + tolerance, axis=1)),
+        ("acceleration", np.any(np.abs(a) > limits.acceleration * (1 + 1e-3) + tolerance, axis=1)),
+    )
+    # The first sample over any limit, and at it the first limit in the order above.
+    first = min((int(np.argmax(over)) for _, over in exceeded if over.any()), default=None)
+    if first is None:
+        return None
+    name = next(name for name, over in exceeded if over[first])
+    return PlanFailure("solver_failed", f"{name} limit exceeded at t = {times[first]:.2f} s")
