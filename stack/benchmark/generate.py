@@ -247,6 +247,10 @@ def _render_chunk(item) -> int:
     """Renders a chunk into its part: the file under a staging name, its SHA-256 beside it,
     then the rename that makes the part count as done."""
     chunk, path, file_attrs = item
+    # Mesa's software renderer draws in the calling thread: its worker threads only contend
+    # with the other rendering processes for the cores (same pixels, about 10% less time at
+    # 128 px). Read when the process first renders.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     episodes = [episode for job in chunk for episode in render_job(job)]
     staged = path.with_name(path.name + ".staged")
     write_episodes(staged, episodes, file_attrs)
