@@ -106,3 +106,23 @@ def test_a_cell_that_does_not_exist_is_refused(fields, message):
 def test_a_switch_on_a_method_that_cannot_use_it_is_refused():
     with pytest.raises(TypeError):  # ContextConfig has no head field
         build_model("tecnets", resolution=R, head="F")
+
+
+@pytest.mark.parametrize("method,head", [("daml", "CL"), ("tar-mil", "F")])
+def test_daml_s_bias_transformation_is_adapted_and_read_by_its_head(method, head):
+    torch.manual_seed(0)
+    model = build_model(method, resolution=R, channels=8, head=head, bias_transformation=6)
+    assert "bias_transformation" in model.adapted_parameter_names()
+    batch = _batch()
+    theta, buffers = module_params(model)
+    phi, _ = adapt_to_demo(model, batch.support[0], batch.support_labels.task(0), InnerLoopConfig(step_size=0.05),
+                           training=False)
+    assert not torch.equal(phi["bias_transformation"], theta["bias_transformation"])
+    from learned.training.maml import call
+
+    only_z = {**theta, "bias_transformation": phi["bias_transformation"]}
+    before, after = call(model, theta, buffers, batch.query[:1]), call(model, only_z, buffers, batch.query[:1])
+    key = "grid_logits" if head == "CL" else "position"
+    assert not torch.allclose(before[key], after[key])
+    losses = _loss_after_training(model)
+    assert losses[-1] < losses[0], losses

@@ -52,6 +52,11 @@ class DamlConfig(PolicyConfig):
     fc_hidden: int = 200
     fc_layers: int = 2
     temporal_filters: int = 32
+    # MIL's bias transformation as a switch (0: off, DAML as published): a learned vector z of
+    # this size joins the keypoints at the fully connected input and is tiled over the
+    # features the CL head reads; the inner loop adapts it with the other policy weights, so
+    # grad_z L_inner carries a learned summary of the demo to every head.
+    bias_transformation: int = 0
 
     @property
     def trunk(self) -> str:
@@ -115,11 +120,14 @@ class Daml(MetaModel):
         c = config.channels
         self.trunk = conv_trunk(config.trunk, config.input_channels, c)
         # The hidden layers feed the F head and DAML's learned loss (L_psi2 reads them).
-        self.hidden = hidden_layers(2 * c, config.fc_hidden, config.fc_layers)
+        z = config.bias_transformation
+        if z:
+            self.bias_transformation = nn.Parameter(torch.zeros(z))
+        self.hidden = hidden_layers(2 * c + z, config.fc_hidden, config.fc_layers)
         if "F" in self.output_heads:
             self.output = nn.Linear(config.fc_hidden, 3)
         if "C" in self.output_heads:
-            self.grid = grid_head(c)
+            self.grid = grid_head(c + z)
         self.loss_keypoints = adaptation_loss(self.keypoint_features, config)
         self.loss_hidden = adaptation_loss(config.fc_hidden, config)
 
@@ -138,9 +146,16 @@ class Daml(MetaModel):
         learned loss's outputs on the keypoints and on the hidden layer."""
         features = self.features(demo)
         keypoints = self.keypoint_inputs(features)
-        hidden = self.hidden(spatial_soft_argmax(features))
+        hidden = self.hidden_of(features)
         return (self.loss_keypoints(keypoints.T[None]).pow(2).sum()
                 + self.loss_hidden(hidden.T[None]).pow(2).sum())
+
+    def hidden_of(self, features: torch.Tensor) -> torch.Tensor:
+        """The last hidden layer h from the keypoints (and the bias transformation, if on)."""
+        keypoints = spatial_soft_argmax(features)
+        if self.config.bias_transformation:
+            keypoints = torch.cat([keypoints, self.bias_transformation.expand(keypoints.shape[0], -1)], dim=1)
+        return self.hidden(keypoints)
 
     def keypoint_inputs(self, features: torch.Tensor) -> torch.Tensor:
         """What L_psi1 reads per frame: the keypoints f (TaR-MIL adds its target descriptor)."""
@@ -150,8 +165,11 @@ class Daml(MetaModel):
         features = self.features(query)
         outputs = {}
         if "F" in self.output_heads:
-            outputs["position"] = position_from_features(self.output, self.hidden(spatial_soft_argmax(features)))
+            outputs["position"] = position_from_features(self.output, self.hidden_of(features))
         if "C" in self.output_heads:
+            if self.config.bias_transformation:
+                tiled = self.bias_transformation[None, :, None, None].expand(features.shape[0], -1, *features.shape[2:])
+                features = torch.cat([features, tiled], dim=1)
             outputs["grid_logits"] = grid_logits(self.grid, features, self.config.grid_size)
         return outputs
 
@@ -168,6 +186,13 @@ class TarMil(Daml):
     def recognition_logits(self, last_frame_features: torch.Tensor) -> torch.Tensor:
         """1 x C x H x W -> scores over the feature map's cells, H*W."""
         return self.recognition(last_frame_features).flatten()
+
+    def hidden_of(self, features: torch.Tensor) -> torch.Tensor:
+        """The last hidden layer h from the keypoints (and the bias transformation, if on)."""
+        keypoints = spatial_soft_argmax(features)
+        if self.config.bias_transformation:
+            keypoints = torch.cat([keypoints, self.bias_transformation.expand(keypoints.shape[0], -1)], dim=1)
+        return self.hidden(keypoints)
 
     def keypoint_inputs(self, features: torch.Tensor) -> torch.Tensor:
         attention = torch.softmax(self.recognition_logits(features[-1:]), dim=0)
