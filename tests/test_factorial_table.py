@@ -37,11 +37,12 @@ def test_a_scored_run_becomes_a_record_and_a_table(tmp_path, capsys):
     assert eval_main(["--checkpoint", str(run), "--data", str(data), "--swap-demos",
                       "--json", str(run / "eval_swapped.json")]) == 0
     record = tmp_path / "r.jsonl"
-    assert factorial_main(["--run", str(run), "--record", str(record)]) == 0
+    assert factorial_main(["--run", str(run), "--record", str(record), "--diagnose", str(data), "--diagnose-pairs", "4"]) == 0
     (row,) = read_records(record)
     assert row["method"] == "daml" and row["head"] == "CL" and row["hue_bins"] == 4 and row["main_head"] == "C"
     assert len(row["own"]) == len(row["swapped"]) == 6 and set(row["own"]) <= {"0", "1"}
     assert [step for step, _ in row["curve"]] == [1, 2]
+    assert row["diagnostics"]["head"] == "C" and 0 <= row["diagnostics"]["same_cell_when_swapped"] <= 1
     page = tmp_path / "page.md"
     page.write_text("# Results\n")
     capsys.readouterr()

@@ -32,11 +32,32 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"scored run directories (each with {OWN} and {SWAPPED}) to add to the record")
     parser.add_argument("--record", type=Path, required=True, help="the JSONL record of the runs (rows of the "
                         "same label and seed are replaced)")
+    parser.add_argument("--diagnose", type=Path, metavar="SPLIT.h5",
+                        help="also measure each --run's adaptation on this split (learned.reporting.diagnostics)")
+    parser.add_argument("--diagnose-pairs", type=int, default=64, help="pairs of --diagnose, spread over its tasks")
     parser.add_argument("--floors", type=Path, help="a floor-battery record of the same split, for the floor rows")
     parser.add_argument("--table", action="store_true", help="print the table")
     parser.add_argument("--markdown", type=Path, metavar="PAGE.md", help="write the table between PAGE.md's factorial markers")
     parser.add_argument("--png", type=Path, help="draw every run's validation curve into this PNG")
     return parser
+
+
+def diagnose(run: Path, data_path: Path, count: int) -> dict:
+    from learned.data.task_data import TaskData
+    from learned.data.dataset import open_dataset
+    from learned.reporting.diagnostics import adaptation_diagnostics
+    from learned.training.checkpoint import load_weights
+    from learned.training.evaluation import SUPPORT_DOMAIN, evaluation_pairs, spread_pairs
+    from learned.training.runs import load_run
+
+    model, train, _ = load_run(run)
+    load_weights(run, model)
+    data = TaskData.load(data_path)
+    with open_dataset(data_path) as dataset:
+        pairs = evaluation_pairs(dataset)
+    pairs = spread_pairs(pairs, data.task_ids, max(1, len(pairs) // count))[:count]
+    domain = "robot" if model.needs_demo_actions else SUPPORT_DOMAIN[data.split]
+    return adaptation_diagnostics(model, data, pairs, domain, train.inner)
 
 
 def main(argv=None) -> int:
@@ -56,6 +77,8 @@ def main(argv=None) -> int:
             from learned.training.runs import read_validation
 
             record["curve"] = [[v["step"], v["success"].get(record["main_head"])] for v in read_validation(run)]
+            if args.diagnose:
+                record["diagnostics"] = diagnose(run, args.diagnose, args.diagnose_pairs)
             records.append(record)
         if records:
             factorial.write_records(args.record, records)

@@ -92,6 +92,16 @@ def mcnemar_exact(a: str, b: str) -> tuple[int, int, float]:
     return only_a, only_b, min(1.0, 2 * tail)
 
 
+def _diagnostics_cells(diagnostics: dict | None) -> str:
+    """The diagnostics' three cells: TV distance (grid head) or metres (F head)."""
+    if not diagnostics:
+        return " | | "
+    unit = "" if diagnostics["head"] == "C" else " m"
+    same = diagnostics.get("same_cell_when_swapped")
+    return (f"{diagnostics['inner_step']:.3f}{unit} | {diagnostics['demo_effect']:.3f}{unit} | "
+            + (f"{100 * same:.0f}%" if same is not None else ""))
+
+
 def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
     """The floors (own / swapped on the split the runs were scored on), then one line per
     run: own demo, swapped demo, their gap and McNemar's p of own against swapped, then each
@@ -104,16 +114,20 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
     pairs = len(records[0]["own"])
     lines.append(f"Scored on {', '.join(sorted(str(d) for d in split_data))} ({pairs} pairs; validation only). "
                  "Own demo / swapped demo, % success of the main head (C if the row has one, else F); gap = own - swapped; "
-                 "p: McNemar's exact test of own against swapped on the same pairs.")
+                 "p: McNemar's exact test of own against swapped on the same pairs. The last three columns "
+                 "(learned.reporting.diagnostics, on 64 of the pairs): how far the inner step moves the output from "
+                 "theta's, how far another task's demo moves the adapted output (total variation of the cell "
+                 "distribution for C, metres for F), and how often the chosen cell stays the same with another task's demo.")
     lines.append("")
-    lines.append("| row | head | input | designed parts | inner step | iterations | seed | own | swapped | gap | p (own vs swapped) |")
-    lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    lines.append("| row | head | input | designed parts | inner step | iterations | seed | own | swapped | gap | "
+                 "p (own vs swapped) | inner-step change | swapped-demo change | same cell swapped |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in floor_rows:
         own = 100.0 * f["own"][0] / f["own"][1]
         swapped = 100.0 * f["swapped"][0] / f["swapped"][1]
         low, high = wilson_interval(*f["own"])
         lines.append(f"| floor: {f['predictor']} | | | | | | | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
-                     f"{swapped:.1f} | {own - swapped:+.1f} | |")
+                     f"{swapped:.1f} | {own - swapped:+.1f} | | | | |")
     for r in records:
         own, swapped = rate(r["own"]), rate(r["swapped"])
         low, high = wilson_interval(r["own"].count("1"), len(r["own"]))
@@ -121,7 +135,7 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
         shown_input = "RGB + hue" if r["hue_bins"] else "RGB"
         lines.append(f"| {r['label']} | {r['head']} | {shown_input} | {', '.join(r['designed']) or 'none'} | "
                      f"{r['inner_step']:g} | {r['iterations']} | {r['seed']} | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
-                     f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} |")
+                     f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} | {_diagnostics_cells(r.get('diagnostics'))} |")
     lines.append("")
     return "\n".join(lines)
 

@@ -1,0 +1,61 @@
+"""Why a learned row does or does not use the demo, measured on a split's pairs: how far the
+inner step moves the output, how far another task's demo moves it, and (grid heads) how often
+the chosen cell is the same whichever demo is shown.
+
+For the grid head, distances are the total variation between the cell distributions (0: the
+same, 1: disjoint); for the F head, metres on the table plane.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from learned.data.task_data import TaskData, batch_from_pairs
+from learned.training.evaluation import swapped_pairs
+from learned.training.maml import InnerLoopConfig, call
+from learned.training.train import adapt_to_demo
+
+
+def _output(model, phi, buffers, query, demo) -> tuple[str, np.ndarray]:
+    with torch.no_grad():
+        outputs = call(model, phi, buffers, query, demo=demo)
+    if "grid_logits" in outputs:
+        return "C", torch.softmax(outputs["grid_logits"].flatten(1), dim=1)[0].cpu().numpy()
+    return "F", outputs["position"][0, :2].cpu().numpy()
+
+
+def _distance(head: str, a: np.ndarray, b: np.ndarray) -> float:
+    return float(0.5 * np.abs(a - b).sum()) if head == "C" else float(np.linalg.norm(a - b))
+
+
+def adaptation_diagnostics(model, data: TaskData, pairs: list[tuple[int, int]], domain: str, inner: InnerLoopConfig,
+                           device="cpu", swap_seed: int = 0) -> dict:
+    """Means over `pairs` of: inner_step (theta's output against phi's, own demo),
+    demo_effect (phi of the own demo against phi of a swapped one), and for a grid head
+    same_cell_when_swapped (the fraction of pairs whose argmax cell does not change)."""
+    model.eval()
+    swapped = swapped_pairs(pairs, data.task_ids, swap_seed)
+    inner_step, demo_effect, same_cell = [], [], []
+    for (support, query), (other, _) in zip(pairs, swapped):
+        batch = batch_from_pairs(data, [(support, query), (other, query)], domain, device)
+        outputs = {}
+        for index, name in enumerate(("own", "swapped")):
+            demo = batch.support[index]
+            with torch.enable_grad():
+                phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(index), inner, training=False)
+            head, outputs[name] = _output(model, phi, buffers, batch.query[:1], demo)
+            if name == "own":
+                theta = {k: v.detach() for k, v in dict(model.named_parameters()).items()}
+                _, outputs["theta"] = _output(model, theta, buffers, batch.query[:1], demo)
+        inner_step.append(_distance(head, outputs["own"], outputs["theta"]))
+        demo_effect.append(_distance(head, outputs["own"], outputs["swapped"]))
+        if head == "C":
+            same_cell.append(int(np.argmax(outputs["own"])) == int(np.argmax(outputs["swapped"])))
+    model.train()
+    result = {"head": head, "pairs": len(pairs), "inner_step": float(np.mean(inner_step)),
+              "demo_effect": float(np.mean(demo_effect)),
+              "unit": "total variation" if head == "C" else "metres"}
+    if same_cell:
+        result["same_cell_when_swapped"] = float(np.mean(same_cell))
+    return result
