@@ -170,9 +170,10 @@ def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool
         model_fields.setdefault("resolution", resolution)
         model_fields.setdefault("grid_size", grid)
         if model_fields["resolution"] != resolution:
-            raise ValueError(f"{path} is {resolution} px; the config's model is {model_fields['resolution']} px")
+            raise UserError(f"{path} is {resolution} px; the config's model is {model_fields['resolution']} px")
     if "resolution" not in model_fields:
-        raise ValueError("the model's resolution is the data's: give model.resolution in the config when the data is absent")
+        raise UserError("the model's resolution is the data's: give --data, or model.resolution in the config, "
+                        "for --check-config")
     model = build_model(spec.method, **model_fields)
     resolution = model.config.resolution
     device = pick_device(spec.device)
