@@ -126,3 +126,16 @@ def test_daml_s_bias_transformation_is_adapted_and_read_by_its_head(method, head
     assert not torch.allclose(before[key], after[key])
     losses = _loss_after_training(model)
     assert losses[-1] < losses[0], losses
+
+
+def test_daml_s_demo_recognition_trains_the_trunk_but_stays_out_of_the_inner_loss():
+    torch.manual_seed(0)
+    model = build_model("daml", resolution=R, channels=8, head="CL", demo_recognition=True)
+    demo = _batch().support[0]
+    assert model.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(5))) > 0
+    assert model.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(-1))) == 0
+    assert not any(name.startswith("recognition") for name in model.adapted_parameter_names())
+    model.inner_loss(demo).backward()
+    assert model.recognition.weight.grad is None
+    plain = build_model("daml", resolution=R, channels=8)
+    assert not hasattr(plain, "recognition") and plain.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(5))) == 0

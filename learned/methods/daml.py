@@ -57,6 +57,11 @@ class DamlConfig(PolicyConfig):
     # features the CL head reads; the inner loop adapts it with the other policy weights, so
     # grad_z L_inner carries a learned summary of the demo to every head.
     bias_transformation: int = 0
+    # The demo's target as an auxiliary task of the trunk (0: off, DAML as published): a 1 x 1
+    # conv scores the demo's last frame, trained against the target bin's cell there as TaR-MIL's
+    # recognition is, but its output does not reach the inner loss (TaR-MIL's does), so it
+    # shapes only the features the keypoints are read from.
+    demo_recognition: bool = False
 
     @property
     def trunk(self) -> str:
@@ -130,6 +135,8 @@ class Daml(MetaModel):
             self.grid = grid_head(c + z)
         self.loss_keypoints = adaptation_loss(self.keypoint_features, config)
         self.loss_hidden = adaptation_loss(config.fc_hidden, config)
+        if config.demo_recognition or isinstance(self, TarMil):
+            self.recognition = nn.Conv2d(c, 1, 1)
 
     @property
     def keypoint_features(self) -> int:
@@ -161,6 +168,22 @@ class Daml(MetaModel):
         """What L_psi1 reads per frame: the keypoints f (TaR-MIL adds its target descriptor)."""
         return spatial_soft_argmax(features)
 
+    def recognition_logits(self, last_frame_features: torch.Tensor) -> torch.Tensor:
+        """1 x C x H x W -> scores over the feature map's cells, H*W."""
+        return self.recognition(last_frame_features).flatten()
+
+    def support_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
+        """Cross-entropy of the recognition scores, pooled to the M x M grid, against the
+        target bin's cell in the demo's last frame (no loss where the label is unknown)."""
+        if not hasattr(self, "recognition") or support is None or int(support.target_cell) < 0:
+            return demo.new_zeros(())
+        features = self.features(demo[-1:])
+        side = features.shape[-1]
+        scores = self.recognition_logits(features).reshape(1, 1, side, side)
+        m = self.config.grid_size
+        grid = nn.functional.adaptive_avg_pool2d(scores, m).flatten(1)
+        return nn.functional.cross_entropy(grid, support.target_cell.reshape(1))
+
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         features = self.features(query)
         outputs = {}
@@ -175,39 +198,15 @@ class Daml(MetaModel):
 
 
 class TarMil(Daml):
-    def __init__(self, config: DamlConfig):
-        super().__init__(config)
-        self.recognition = nn.Conv2d(config.channels, 1, 1)
+    """DAML with the recognised target's descriptor in L_psi1's input (Daml builds its
+    `recognition` conv and support loss)."""
 
     @property
     def keypoint_features(self) -> int:
         return 3 * self.config.channels
-
-    def recognition_logits(self, last_frame_features: torch.Tensor) -> torch.Tensor:
-        """1 x C x H x W -> scores over the feature map's cells, H*W."""
-        return self.recognition(last_frame_features).flatten()
-
-    def hidden_of(self, features: torch.Tensor) -> torch.Tensor:
-        """The last hidden layer h from the keypoints (and the bias transformation, if on)."""
-        keypoints = spatial_soft_argmax(features)
-        if self.config.bias_transformation:
-            keypoints = torch.cat([keypoints, self.bias_transformation.expand(keypoints.shape[0], -1)], dim=1)
-        return self.hidden(keypoints)
 
     def keypoint_inputs(self, features: torch.Tensor) -> torch.Tensor:
         attention = torch.softmax(self.recognition_logits(features[-1:]), dim=0)
         descriptor = (features[0].flatten(1) * attention).sum(dim=1)
         keypoints = spatial_soft_argmax(features)
         return torch.cat([keypoints, descriptor.expand(features.shape[0], -1)], dim=1)
-
-    def support_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
-        """Cross-entropy of the recognition scores, pooled to the M x M grid, against the
-        target bin's cell in the demo's last frame (no loss where the label is unknown)."""
-        if support is None or int(support.target_cell) < 0:
-            return demo.new_zeros(())
-        features = self.features(demo[-1:])
-        side = features.shape[-1]
-        scores = self.recognition_logits(features).reshape(1, 1, side, side)
-        m = self.config.grid_size
-        grid = nn.functional.adaptive_avg_pool2d(scores, m).flatten(1)
-        return nn.functional.cross_entropy(grid, support.target_cell.reshape(1))
