@@ -51,3 +51,17 @@ def test_a_scored_run_becomes_a_record_and_a_table(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "| daml_cl | CL | RGB + hue | none |" in printed
     assert "factorial table: begin" in page.read_text() and (tmp_path / "curves.png").stat().st_size > 0
+
+
+def test_rows_are_tested_against_the_best_floors_on_the_same_pairs():
+    from learned.reporting.factorial import factorial_markdown
+
+    row = {"label": "r", "method": "daml", "head": "CL", "hue_bins": 0, "designed": [], "inner_step": 0.005,
+           "iterations": 2, "seed": 0, "data": "v.h5", "own": "1111100000", "swapped": "1000000000"}
+    floors = [{"predictor": "random", "data": "v.h5", "own": [2, 10], "swapped": [2, 10],
+               "own_bits": "1100000000", "swapped_bits": "1100000000"},
+              {"predictor": "hue-histogram", "data": "v.h5", "own": [5, 10], "swapped": [1, 10],
+               "own_bits": "0000011111", "swapped_bits": "1000000000"}]
+    table = factorial_markdown([row], floors)
+    assert "vs random (20.0%)" in table and "vs hue-histogram (50.0%)" in table
+    assert "| r seed 0 | 3 / 0, p = 0.25 | 5 / 5, p = 1 |" in table

@@ -43,11 +43,15 @@ def score_battery(data: Path, train: Path | None, predictors=BATTERY, limit: int
             for swap in (False, True):
                 predictor = make_goal_predictor(name, **options)
                 results = evaluate_offline(predictor, dataset, limit, swap_demos=swap)
-                counts["swapped" if swap else "own"] = [sum(r.success for r in results), len(results)]
+                key = "swapped" if swap else "own"
+                counts[key] = [sum(r.success for r in results), len(results)]
+                # Per pair, in the split's pair order: for paired tests against learned rows.
+                counts[key + "_bits"] = "".join("1" if r.success else "0" for r in results)
             records.append({
                 "track": attrs["track"], "split": attrs["split"], "seed": int(attrs["seed"]),
                 "resolution": int(attrs["resolution"]), "tasks": int(attrs["num_tasks"]), "predictor": name,
-                "own": counts["own"], "swapped": counts["swapped"], "data": str(data),
+                "own": counts["own"], "swapped": counts["swapped"], "own_bits": counts["own_bits"],
+                "swapped_bits": counts["swapped_bits"], "data": str(data),
                 "train": str(train) if name == "constant" else None,
             })
             if progress:

@@ -137,7 +137,37 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
                      f"{r['inner_step']:g} | {r['iterations']} | {r['seed']} | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
                      f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} | {_diagnostics_cells(r.get('diagnostics'))} |")
     lines.append("")
+    lines += paired_tests(records, floor_rows)
     return "\n".join(lines)
+
+
+def paired_tests(records: list[dict], floors: list[dict]) -> list[str]:
+    """McNemar's exact test of every learned row (own demo) against the best demo-free floor
+    and the best demo reader among the floors that carry per-pair outcomes, on the same pairs."""
+    with_bits = [f for f in floors if f.get("own_bits")]
+    references = []
+    free = [f for f in with_bits if f["predictor"] in ("constant", "bin-centroid", "random", "random-cell")]
+    readers = [f for f in with_bits if f["predictor"] in ("color-match", "hue-histogram", "shape-pattern")]
+    for group in (free, readers):
+        if group:
+            references.append(max(group, key=lambda f: f["own"][0]))
+    if not references:
+        return []
+    lines = ["Paired tests (own demo, same pairs; McNemar's exact test): pairs only the row gets right / "
+             "only the floor gets right, and p.", "",
+             "| row | " + " | ".join(f"vs {f['predictor']} ({rate(f['own_bits']):.1f}%)" for f in references) + " |",
+             "|---|" + "---|" * len(references)]
+    for r in records:
+        cells = []
+        for f in references:
+            if len(f["own_bits"]) != len(r["own"]):
+                cells.append("other pairs")
+                continue
+            only_row, only_floor, p = mcnemar_exact(r["own"], f["own_bits"])
+            cells.append(f"{only_row} / {only_floor}, p = {p:.2g}")
+        lines.append(f"| {r['label']} seed {r['seed']} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
 
 
 def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = None) -> None:
