@@ -254,6 +254,10 @@ def test_check_config_validates_the_paper_config_without_data_or_training(capsys
     with pytest.raises(ValueError, match="does not split"):
         check_spec(spec, World(0, 3, 0), step=False)
     assert train_main(["--config", str(CONFIGS / "paper_gpu.yaml"), "--check-config", "--batch", "0"]) == 2
+    capsys.readouterr()
+    # Neither data nor a resolution: one line, exit 2 (the factorial's config names no data).
+    assert train_main(["--config", str(CONFIGS / "factorial.yaml"), "--method", "daml", "--check-config"]) == 2
+    assert "give --data, or model.resolution" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
 
 
