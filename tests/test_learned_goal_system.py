@@ -39,9 +39,11 @@ def test_pick_to_bin_runs_an_episode_with_a_trained_model_in_the_diagram(tiny_ru
     assert "episode 1/1 seed 3" in capsys.readouterr().out
 
 
-def test_the_shipped_checkpoint_loads_by_default_and_predicts_on_its_input_size():
-    assert (SHIPPED["mlma-daml++"] / "model.safetensors").is_file()
-    predictor = make_goal_predictor("mlma-daml++")
+@pytest.mark.parametrize("method", sorted(SHIPPED))
+def test_the_shipped_checkpoint_loads_by_default_and_predicts_on_its_input_size(method):
+    assert (SHIPPED[method] / "model.safetensors").is_file() and (SHIPPED[method] / "evaluation.json").is_file()
+    predictor = make_goal_predictor(method)
+    assert predictor.model.config.method == method
     size = predictor.resolution
     rng = np.random.default_rng(0)
     demo = Demonstration(rng.integers(0, 255, (3, size, size, 3), dtype=np.uint8), "human")
