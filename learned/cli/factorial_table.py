@@ -10,6 +10,9 @@ RUN/eval_own.json and RUN/eval_swapped.json:
 
     meta-eval --checkpoint RUN --data VAL.h5 --json RUN/eval_own.json
     meta-eval --checkpoint RUN --data VAL.h5 --swap-demos --json RUN/eval_swapped.json
+
+and, for the held-out-hue columns, the same into RUN/heldout_own.json and
+RUN/heldout_swapped.json on a validation split of held-out hues (make-demos --split test1 --seed 1).
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from perception.errors import UserError
 
 MARKERS = ("<!-- factorial table: begin -->", "<!-- factorial table: end -->")
 OWN, SWAPPED = "eval_own.json", "eval_swapped.json"
+# Optional: the same two scores on a validation split of held-out hues (make-demos --split test1 --seed 1).
+HELDOUT_OWN, HELDOUT_SWAPPED = "heldout_own.json", "heldout_swapped.json"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,7 +78,10 @@ def main(argv=None) -> int:
                 if not path.is_file():
                     raise UserError(f"{path} is missing: score the run with meta-eval first (factorial-table --help)")
                 documents.append(json.loads(path.read_text()))
-            record = factorial.run_record(run, *documents)
+            heldout = None
+            if (run / HELDOUT_OWN).is_file() and (run / HELDOUT_SWAPPED).is_file():
+                heldout = tuple(json.loads((run / name).read_text()) for name in (HELDOUT_OWN, HELDOUT_SWAPPED))
+            record = factorial.run_record(run, *documents, heldout=heldout)
             from learned.training.runs import read_validation
 
             record["curve"] = [[v["step"], v["success"].get(record["main_head"])] for v in read_validation(run)]

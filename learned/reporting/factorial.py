@@ -35,8 +35,10 @@ def main_head(heads: list[str]) -> str:
     return "C" if "C" in heads else "F"
 
 
-def run_record(run: Path, own: dict, swapped: dict, label: str | None = None) -> dict:
-    """The compact record of one run from its config.json and its two meta-eval documents."""
+def run_record(run: Path, own: dict, swapped: dict, label: str | None = None, heldout: tuple[dict, dict] | None = None) -> dict:
+    """The compact record of one run from its config.json and its two meta-eval documents
+    (and, with `heldout`, the own and swapped documents of a validation split of held-out
+    hues: `make-demos --split test1 --seed 1`)."""
     config = json.loads((Path(run) / "config.json").read_text())
     model, train = config["model"], config["train"]
     head = main_head(config["heads"])
@@ -54,7 +56,8 @@ def run_record(run: Path, own: dict, swapped: dict, label: str | None = None) ->
         "seed": train["seed"], "channels": model["channels"], "resolution": model["resolution"],
         "split": settings.get("split"), "data": settings.get("data"), "main_head": head,
         "own": own_bits, "swapped": swapped_bits, "run": str(run),
-    }
+    } | ({"heldout": {"data": heldout[0]["settings"].get("data"), "own": _bits(heldout[0], head)[0],
+                      "swapped": _bits(heldout[1], head)[0]}} if heldout else {})
 
 
 def read_records(path: Path) -> list[dict]:
@@ -92,6 +95,21 @@ def mcnemar_exact(a: str, b: str) -> tuple[int, int, float]:
     return only_a, only_b, min(1.0, 2 * tail)
 
 
+def _heldout_cell(heldout: dict | None) -> str:
+    if not heldout:
+        return ""
+    return f"{rate(heldout['own']):.1f} / {rate(heldout['swapped']):.1f}"
+
+
+def _heldout_floor(floor: dict, floors: list[dict]) -> str:
+    """The same predictor's own / swapped on the held-out validation split, if recorded."""
+    match = [f for f in floors if f["predictor"] == floor["predictor"] and f.get("split") == "test1"
+             and f.get("data") != floor.get("data")]
+    if not match:
+        return ""
+    return f"{100 * match[0]['own'][0] / match[0]['own'][1]:.1f} / {100 * match[0]['swapped'][0] / match[0]['swapped'][1]:.1f}"
+
+
 def _diagnostics_cells(diagnostics: dict | None) -> str:
     """The diagnostics' three cells: TV distance (grid head) or metres (F head)."""
     if not diagnostics:
@@ -120,14 +138,14 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
                  "distribution for C, metres for F), and how often the chosen cell stays the same with another task's demo.")
     lines.append("")
     lines.append("| row | head | input | designed parts | inner step | iterations | seed | own | swapped | gap | "
-                 "p (own vs swapped) | inner-step change | swapped-demo change | same cell swapped |")
-    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+                 "p (own vs swapped) | held-out hues: own / swapped | inner-step change | swapped-demo change | same cell swapped |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in floor_rows:
         own = 100.0 * f["own"][0] / f["own"][1]
         swapped = 100.0 * f["swapped"][0] / f["swapped"][1]
         low, high = wilson_interval(*f["own"])
         lines.append(f"| floor: {f['predictor']} | | | | | | | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
-                     f"{swapped:.1f} | {own - swapped:+.1f} | | | | |")
+                     f"{swapped:.1f} | {own - swapped:+.1f} | | {_heldout_floor(f, floors)} | | | |")
     for r in records:
         own, swapped = rate(r["own"]), rate(r["swapped"])
         low, high = wilson_interval(r["own"].count("1"), len(r["own"]))
@@ -135,7 +153,8 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
         shown_input = "RGB + hue" if r["hue_bins"] else "RGB"
         lines.append(f"| {r['label']} | {r['head']} | {shown_input} | {', '.join(r['designed']) or 'none'} | "
                      f"{r['inner_step']:g} | {r['iterations']} | {r['seed']} | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
-                     f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} | {_diagnostics_cells(r.get('diagnostics'))} |")
+                     f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} | {_heldout_cell(r.get('heldout'))} | "
+                     f"{_diagnostics_cells(r.get('diagnostics'))} |")
     lines.append("")
     lines += paired_tests(records, floor_rows)
     return "\n".join(lines)
