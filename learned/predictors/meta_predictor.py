@@ -26,7 +26,8 @@ from learned.training.train import GRID_READINGS, PEAK_HEAD, adapt_to_demo, grid
 from perception.calibration import CameraCalibration
 from perception.errors import UserError
 
-SHIPPED = {"mlma-daml++": SHIPPED_CHECKPOINTS / "mlma_daml_pp", "tar-mil": SHIPPED_CHECKPOINTS / "tar_mil"}
+SHIPPED = {"mlma-daml++": SHIPPED_CHECKPOINTS / "mlma_daml_pp", "tar-mil": SHIPPED_CHECKPOINTS / "tar_mil",
+           "daml": SHIPPED_CHECKPOINTS / "daml"}
 
 
 class MetaPredictor(GoalPredictor):
