@@ -189,13 +189,14 @@ def test_every_config_file_loads_and_names_its_command():
     from learned.training.colour_corrector import CorrectorTrainConfig
 
     files = sorted(CONFIGS.glob("*.yaml"))
-    assert [f.name for f in files] == ["colour_corrector.yaml", "paper_gpu.yaml", "shipped.yaml", "table.yaml"]
+    assert [f.name for f in files] == ["colour_corrector.yaml", "daml.yaml", "factorial.yaml", "paper_gpu.yaml",
+                                       "shipped.yaml", "table.yaml", "tar_mil.yaml"]
     for path in files:
         header = [line for line in path.read_text().splitlines() if line.startswith("#")]
         assert header and any(f"--config configs/{path.name}" in line or "table-runs" in line for line in header)
         if path.name == "colour_corrector.yaml":
             check_mapping(CorrectorTrainConfig, load_yaml(path))
-        else:
+        elif path.name != "factorial.yaml":  # the factorial's config names no method: each cell adds its own
             assert spec_from_mappings(load_yaml(path), where=(str(path),)).method in method_names()
 
 

@@ -65,7 +65,7 @@ def test_a_checkpoint_of_another_method_is_refused(tiny_run):
     with pytest.raises(CheckpointError, match="not 'daml'"):
         make_goal_predictor("daml", checkpoint=tiny_run)
     with pytest.raises(ValueError, match="ships no checkpoint"):
-        make_goal_predictor("tar-mil")
+        make_goal_predictor("mil")
 
 
 def test_a_stored_demo_sets_the_task_and_bad_specs_are_one_line(tiny_run, tmp_path, capsys):

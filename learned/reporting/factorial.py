@@ -31,6 +31,16 @@ def _bits(document: dict, head: str) -> tuple[str, list[int]]:
     return "".join("1" if r["success"][head] else "0" for r in records), [int(r["query"]) for r in records]
 
 
+def switches_of(model: dict) -> list[str]:
+    """The factorial's switches a run's model config turns on (besides head and input)."""
+    switches = []
+    if model.get("bias_transformation"):
+        switches.append(f"bias transformation {model['bias_transformation']}")
+    if model.get("demo_recognition"):
+        switches.append("demo recognition (auxiliary)")
+    return switches
+
+
 def main_head(heads: list[str]) -> str:
     return "C" if "C" in heads else "F"
 
@@ -51,6 +61,7 @@ def run_record(run: Path, own: dict, swapped: dict, label: str | None = None, he
         "label": label or Path(run).name,
         "method": config["method"], "head": model.get("head", "+".join(config["heads"])),
         "hue_bins": model.get("hue_bins", 0), "designed": list(DESIGNED_PARTS.get(config["method"], ())),
+        "switches": switches_of(model),
         "inner_step": train["inner"]["step_size"], "inner_steps": train["inner"]["steps"],
         "outer_lr": train["outer_lr"], "iterations": train["iterations"], "batch": train["batch"],
         "seed": train["seed"], "channels": model["channels"], "resolution": model["resolution"],
@@ -137,7 +148,7 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
                  "theta's, how far another task's demo moves the adapted output (total variation of the cell "
                  "distribution for C, metres for F), and how often the chosen cell stays the same with another task's demo.")
     lines.append("")
-    lines.append("| row | head | input | designed parts | inner step | iterations | seed | own | swapped | gap | "
+    lines.append("| row | head | input | designed parts and switches | inner step | iterations | seed | own | swapped | gap | "
                  "p (own vs swapped) | held-out hues: own / swapped | inner-step change | swapped-demo change | same cell swapped |")
     lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in floor_rows:
@@ -151,7 +162,7 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
         low, high = wilson_interval(r["own"].count("1"), len(r["own"]))
         _, _, p = mcnemar_exact(r["own"], r["swapped"])
         shown_input = "RGB + hue" if r["hue_bins"] else "RGB"
-        lines.append(f"| {r['label']} | {r['head']} | {shown_input} | {', '.join(r['designed']) or 'none'} | "
+        lines.append(f"| {r['label']} | {r['head']} | {shown_input} | {', '.join(r['designed'] + r.get('switches', [])) or 'none'} | "
                      f"{r['inner_step']:g} | {r['iterations']} | {r['seed']} | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
                      f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} | {_heldout_cell(r.get('heldout'))} | "
                      f"{_diagnostics_cells(r.get('diagnostics'))} |")

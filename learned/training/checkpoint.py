@@ -294,19 +294,3 @@ def write_manifest(directory: Path, step: int) -> dict:
     _json_writer(manifest)(directory / MANIFEST_FILE)
     return manifest
 
-
-def export_weights(run: Path, out: Path, note: dict | None = None, **fields) -> None:
-    """The weights of `run`'s last save as a checkpoint of its own in `out` (config.json,
-    model.safetensors and their manifest, no training state): how a run becomes a shipped
-    checkpoint. `note` (e.g. which run and step) is added to its config.json as "exported";
-    `fields` replace top-level keys of the config (e.g. data paths as the docs name them)."""
-    from learned.training.runs import load_run
-
-    model, _, config = load_run(Path(run))
-    load_weights(Path(run), model)
-    manifest = read_manifest(Path(run))
-    config = {k: v for k, v in config.items() if k != "format_version"}
-    if note:
-        config["exported"] = note
-    config.update(fields)
-    save_checkpoint(Path(out), config, model, step=int(manifest["step"]) if manifest else 0)

@@ -25,6 +25,7 @@ from learned.training.checkpoint import (
     load_config,
     load_training_state,
     load_weights,
+    read_manifest,
     save_checkpoint,
 )
 from learned.training.evaluation import SUPPORT_DOMAIN, EvalConfig, spread_pairs, swapped_pairs
@@ -393,3 +394,18 @@ def evaluate_checkpoint(checkpoint: Path, data_path: Path, config: EvalConfig | 
     return {"checkpoint": str(checkpoint), "data": str(data_path), "split": data.split, "method": model.config.method,
             "domain": domain, "pairs": len(pairs), "stride": stride, "swap_demos": swap_demos,
             "swap_seed": swap_seed if swap_demos else None, "success": rates, "records": records}
+
+
+def export_weights(run: Path, out: Path, note: dict | None = None, **fields) -> None:
+    """The weights of `run`'s last save as a checkpoint of its own in `out` (config.json,
+    model.safetensors and their manifest, no training state): how a run becomes a shipped
+    checkpoint. `note` (e.g. which run and step) is added to its config.json as "exported";
+    `fields` replace top-level keys of the config (e.g. data paths as the docs name them)."""
+    model, _, config = load_run(Path(run))
+    load_weights(Path(run), model)
+    manifest = read_manifest(Path(run))
+    config = {k: v for k, v in config.items() if k != "format_version"}
+    if note:
+        config["exported"] = note
+    config.update(fields)
+    save_checkpoint(Path(out), config, model, step=int(manifest["step"]) if manifest else 0)
