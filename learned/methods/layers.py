@@ -90,7 +90,13 @@ def hue_histogram(images: torch.Tensor, bins: int, saturation_floor: float = 0.0
     distance = torch.minimum(distance, 1 - distance)
     sigma = 0.5 / bins
     weight = (saturation - saturation_floor).clamp(min=0.0) / (1.0 - saturation_floor) * value
-    return weight.unsqueeze(-3) * torch.exp(-0.5 * (distance / sigma) ** 2)
+    # The exponent is floored at HUE_EXPONENT_FLOOR: far bins would otherwise give subnormal
+    # floats (below 1e-38), which the CPU computes many times slower; the floor changes a
+    # value by less than 1e-26.
+    return weight.unsqueeze(-3) * torch.exp((-0.5 * (distance / sigma) ** 2).clamp(min=HUE_EXPONENT_FLOOR))
+
+
+HUE_EXPONENT_FLOOR = -60.0
 
 
 # A demo whose estimated pixel noise is below this (in [0, 1] units, 2 of 255) is clean:
