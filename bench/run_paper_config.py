@@ -79,7 +79,8 @@ def main(argv=None) -> int:
         metrics["peak_cuda_allocated_gb"] = torch.cuda.max_memory_allocated() / 1e9
         metrics["gpu"] = torch.cuda.get_device_name()
     settings = {"config": str(args.config), "out": str(args.out), "device": str(device), "world_size": world.size,
-                "overrides": args.set, "resumed_from_step": done, "to_step": spec.train.iterations}
+                "overrides": args.set, "resumed_from_step": done, "to_step": spec.train.iterations,
+                "precision": spec.train.precision}
     emit(bench_document("paper-config", settings, [], metrics=metrics), args.json)
     return 0
 

@@ -20,6 +20,7 @@ train:
   save_every: 500
   loader_workers: 4
   maml_core: auto
+  precision: bf16
 data:
   - data256/train.h5
 val: data256/val.h5

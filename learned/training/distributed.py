@@ -141,25 +141,29 @@ def barrier(world: World) -> None:
 
 
 def meta_backward(model, batch, tasks: slice, total: int, inner, cl_loss: str, core: str,
-                  world: World) -> torch.Tensor:
+                  world: World, precision: str = "fp32") -> torch.Tensor:
     """Fills model's .grad with the meta-gradient of a global meta-batch of `total` tasks and
     returns the global meta-loss. `batch` holds the tasks this rank computes at `tasks`, or
     the whole meta-batch (a method with a loss across it needs that on rank 0).
     One process: meta_loss on the whole batch. Several: this rank's task losses over the
     global task count (plus, on rank 0, the method's loss across the whole batch), backward,
-    then one all-reduce of the gradients."""
+    then one all-reduce of the gradients. The losses are computed in `precision`
+    (learned.training.precision), the backward pass outside its autocast."""
     from learned.methods.base import MetaModel
+    from learned.training.precision import autocast
     from learned.training.train import meta_loss, task_losses
 
     if world.size == 1:
-        loss = meta_loss(model, batch, inner, cl_loss, core)
+        with autocast(precision, batch.query.device):
+            loss = meta_loss(model, batch, inner, cl_loss, core)
         loss.backward()
         return loss.detach()
-    local = task_losses(model, batch_part(batch, tasks), inner, cl_loss, core).sum() / total
-    if world.is_main and type(model).batch_loss is not MetaModel.batch_loss:
-        if batch.query.shape[0] != total:
-            raise ValueError("a method with a loss across the meta-batch needs the whole batch on rank 0")
-        local = local + model.batch_loss(batch.support, batch.query_demo)
+    with autocast(precision, batch.query.device):
+        local = task_losses(model, batch_part(batch, tasks), inner, cl_loss, core).sum() / total
+        if world.is_main and type(model).batch_loss is not MetaModel.batch_loss:
+            if batch.query.shape[0] != total:
+                raise ValueError("a method with a loss across the meta-batch needs the whole batch on rank 0")
+            local = local + model.batch_loss(batch.support, batch.query_demo)
     local.backward()
     return all_reduce_gradients(model.parameters(), local, world)
 

@@ -156,6 +156,7 @@ def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool
     from learned.data.dataset import open_dataset
     from learned.data.task_data import MetaBatch
     from learned.methods.base import SupportLabels
+    from learned.training.precision import gradient_agreement
     from learned.training.train import task_losses
 
     world = world or distributed.launched_world()
@@ -185,7 +186,7 @@ def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool
         "maml_core": resolve_core(spec.train.maml_core, device, resolution, model),
         "device": spec.device, "cuda_available": torch.cuda.is_available(),
         "data_present": [str(p) for p in present], "data_missing": missing,
-        "loader_workers": spec.train.loader_workers,
+        "loader_workers": spec.train.loader_workers, "precision": spec.train.precision,
     }
     if present:
         # Every episode: query + a human and a robot demo of 3 frames, uint8 RGB.
@@ -206,6 +207,11 @@ def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool
         report["cpu_peak_rss_gb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)
         if not bool(torch.isfinite(loss)):
             raise ValueError(f"the config's model gives a non-finite loss ({float(loss)}) on a random task")
+        if spec.train.precision != "fp32":
+            # The same task's meta-gradient in the config's precision against float32's (on CPU).
+            report["precision_agreement"] = gradient_agreement(
+                model, lambda: task_losses(model, batch, spec.train.inner, model.config.cl_loss, "loop").mean(),
+                spec.train.precision, "cpu")
     return report
 
 
@@ -292,7 +298,7 @@ def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None
                 tasks = mine
             optimizer.zero_grad()
             loss = distributed.meta_backward(model, batch, tasks, train_config.batch, train_config.inner,
-                                             model_config.cl_loss, core, world)
+                                             model_config.cl_loss, core, world, train_config.precision)
             if world.size == 1:
                 check_finite(step + 1, out, loss=loss)
             optimizer.step()

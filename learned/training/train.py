@@ -13,6 +13,7 @@ from learned.config import option
 from learned.methods.registry import inner_step_size, method_entry
 from learned.training.evaluation import SUCCESS_RADIUS
 from learned.training.maml import MAML_CORES, InnerLoopConfig, adapt, adapt_tasks, call, module_params, resolve_core
+from learned.training.precision import check_precision, full_precision
 from learned.methods.base import MetaModel, SupportLabels, outer_loss
 from learned.data.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs, check_enhancements
 from perception.calibration import CameraCalibration
@@ -46,6 +47,8 @@ class TrainConfig:
                             "once), auto (the faster measured on the device's type); same gradients")
     loader_workers: int = option(0, "DataLoader worker processes streaming meta-batches from the HDF5 file(s); 0: "
                                  "the split is loaded into memory")
+    precision: str = option("fp32", "the meta-loss's arithmetic: fp32, or bf16 mixed precision (autocast; weights, "
+                            "gradients and Adam stay float32; learned.training.precision)")
 
     def __post_init__(self):
         # config.json stores the kinds as a list; one check serves the CLI and a loaded run.
@@ -60,6 +63,7 @@ class TrainConfig:
             raise UserError(f"maml_core must be one of {', '.join(MAML_CORES)}, got {self.maml_core!r}")
         if self.loader_workers < 0:
             raise UserError(f"loader_workers must be at least 0, got {self.loader_workers}")
+        check_precision(self.precision)
 
     @classmethod
     def for_method(cls, method: str, **fields) -> TrainConfig:
@@ -131,7 +135,8 @@ def adapt_to_demo(model: MetaModel, demo: torch.Tensor, labels: SupportLabels | 
     if not names or inner.steps == 0:
         return params, buffers
     config = dataclasses.replace(inner, adapted=names, first_order=inner.first_order or not training)
-    return adapt(_inner_loss(model), params, buffers, (model.read_demo(demo), labels), config), buffers
+    with full_precision(demo.device):
+        return adapt(_inner_loss(model), params, buffers, (model.read_demo(demo), labels), config), buffers
 
 
 def meta_loss(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str = "cross_entropy",
@@ -169,14 +174,14 @@ def _task_losses_batched(model: MetaModel, batch: MetaBatch, inner: InnerLoopCon
     count = batch.support.shape[0]
     labels = batch.support_labels or SupportLabels(batch.place_W.new_full((count, 3), float("nan")),
                                                    batch.cell_index.new_full((count,), -1))
-    demos = torch.stack([model.read_demo(batch.support[task]) for task in range(count)])
-
     def inner_loss(theta, buffers, support):
         demo, place_W, target_cell = support
         return call(model, theta, buffers, demo, mode="inner", support=SupportLabels(place_W, target_cell))
 
     config = dataclasses.replace(inner, adapted=model.adapted_parameter_names())
-    phi = adapt_tasks(inner_loss, params, buffers, (demos, labels.place_W, labels.target_cell), config)
+    with full_precision(batch.support.device):
+        demos = torch.stack([model.read_demo(batch.support[task]) for task in range(count)])
+        phi = adapt_tasks(inner_loss, params, buffers, (demos, labels.place_W, labels.target_cell), config)
     adapted = {name: phi[name] for name in config.adapted}
     shared = {name: value for name, value in phi.items() if name not in adapted}
 
