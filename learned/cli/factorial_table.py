@@ -22,6 +22,7 @@ import json
 import sys
 from pathlib import Path
 
+from learned.cli.messages import run_command
 from learned.config import HelpFormatter
 from perception.errors import UserError
 
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from learned.reporting import factorial
 
-    try:
+    def body():
         records = []
         for run in args.run:
             documents = []
@@ -107,13 +108,8 @@ def main(argv=None) -> int:
             write_between_markers(args.markdown, f"{MARKERS[0]}\n{table}\n{MARKERS[1]}", *MARKERS)
         if args.png:
             factorial.plot_curves(everything, args.png, floors)
-    except UserError as error:
-        print(f"factorial-table: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"factorial-table: error: {error}", file=sys.stderr)
-        return 1
-    return 0
+
+    return run_command("factorial-table", body)
 
 
 if __name__ == "__main__":

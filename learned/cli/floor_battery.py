@@ -7,6 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from learned.cli.messages import run_command
 from learned.config import HelpFormatter
 from perception.errors import UserError
 
@@ -40,7 +41,7 @@ def main(argv=None) -> int:
     from learned.reporting.battery import battery_markdown, read_records, score_battery, write_records
     from learned.training.evaluation import check_limit
 
-    try:
+    def body():
         check_limit(args.limit)
         train = {}
         for item in args.train:
@@ -72,13 +73,8 @@ def main(argv=None) -> int:
 
                 block = f"{MARKERS[0]}\n{tables}\n{MARKERS[1]}"
                 write_between_markers(args.markdown, block, *MARKERS)
-    except UserError as error:
-        print(f"floor-battery: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"floor-battery: error: {error}", file=sys.stderr)
-        return 1
-    return 0
+
+    return run_command("floor-battery", body)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ from learned.reporting.meta_tables import (TABLE_BEGIN, TABLE_END, load_records,
                                            table_markdown, write_records)
 from learned.training.evaluation import EvalConfig
 from learned.training.runs import evaluate_checkpoint
-from learned.cli.messages import one_line
+from learned.cli.messages import run_command
 from perception.errors import UserError
 
 
@@ -80,23 +80,19 @@ def eval_config(args) -> EvalConfig:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
+
+    def body():
         if args.table is not None:
             return _tables(args)
         if args.checkpoint is None or args.data is None:
             raise UserError("give --checkpoint and --data (or --table RUNS)")
         config = eval_config(args)
         summary = evaluate_checkpoint(args.checkpoint, args.data, config)
-    except UserError as error:
-        print(f"meta-eval: error: {one_line(error)}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"meta-eval: error: {one_line(error)}", file=sys.stderr)
-        return 1
-    print(json.dumps({key: value for key, value in summary.items() if key != "records"}))
-    if args.json:
-        write_document(evaluation_document(summary, command_line("meta-eval", argv), config.limit), args.json)
-    return 0
+        print(json.dumps({key: value for key, value in summary.items() if key != "records"}))
+        if args.json:
+            write_document(evaluation_document(summary, command_line("meta-eval", argv), config.limit), args.json)
+
+    return run_command("meta-eval", body)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 from learned.config import HelpFormatter, add_options, as_mapping, dump_yaml, given_options, load_yaml
-from learned.data.dataset import DatasetError, open_dataset
+from learned.data.dataset import open_dataset
 from learned.data.task_data import TaskData
 from learned.methods.base import MethodConfig
 from learned.methods.registry import (
@@ -31,12 +31,11 @@ from learned.methods.registry import (
     method_entry,
     method_names,
 )
-from learned.training.checkpoint import CheckpointError
 from learned.training.distributed import check_divides, launched_world
 from learned.training.runs import (RunSpec, check_new_run_directory, check_spec, model_options, resume_spec,
                                    spec_from_mappings, train_run)
 from learned.training.train import TrainConfig, TrainingDiverged
-from learned.cli.messages import one_line
+from learned.cli.messages import run_command
 from perception.errors import UserError
 
 # The MLMA methods' own model options: flag -> (MlmaConfig's field, help).
@@ -131,7 +130,7 @@ def train_main(argv=None) -> int:
         for name in method_names():
             print(f"{name:18s} {method_description(name)}")
         return 0
-    try:
+    def body() -> int:
         if args.print_config:
             print(dump_yaml(as_mapping(spec_from_args(args))), end="")
             return 0
@@ -157,13 +156,8 @@ def train_main(argv=None) -> int:
         spec, data = new_run_spec(args)
         train_run(spec, args.out, data=data)
         return 0
-    except UserError as error:
-        print(f"meta-train: error: {one_line(error)}", file=sys.stderr)
-        return 2
-    except (TrainingDiverged, OSError) as error:
-        print(f"meta-train: error: {one_line(error)}", file=sys.stderr)
-        return 1
 
+    return run_command("meta-train", body, faults=(TrainingDiverged, OSError))
 
 if __name__ == "__main__":
     sys.exit(train_main())

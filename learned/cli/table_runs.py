@@ -14,7 +14,7 @@ from pathlib import Path
 from learned.config import HelpFormatter, load_yaml
 from learned.training.runs import spec_from_mappings
 from learned.training.table_runs import CPU_TABLE_CONFIG, SEEDS, TablePlan, rows_named, run_table
-from learned.cli.messages import one_line
+from learned.cli.messages import run_command
 from perception.errors import UserError
 
 
@@ -43,7 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
+
+    def body():
         rows = rows_named(args.rows)
         if args.train_config is None:
             args.train_config = CPU_TABLE_CONFIG
@@ -53,15 +54,11 @@ def main(argv=None) -> int:
         if not args.train_config.is_file():
             raise UserError(f"{args.train_config}: no such config file (pass --train-config FILE.yaml)")
         spec_from_mappings(load_yaml(args.train_config), where=(str(args.train_config),))  # a bad file fails here
-    except UserError as error:
-        print(f"table-runs: error: {one_line(error)}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"table-runs: error: {one_line(error)}", file=sys.stderr)
-        return 1
-    plan = TablePlan(args.runs, list(args.train), args.val, args.val_robot, args.test1, args.test2, args.test3,
-                     list(args.config), args.train_config)
-    return run_table(plan, rows, args.seeds, args.jobs)
+        plan = TablePlan(args.runs, list(args.train), args.val, args.val_robot, args.test1, args.test2, args.test3,
+                         list(args.config), args.train_config)
+        return run_table(plan, rows, args.seeds, args.jobs)
+
+    return run_command("table-runs", body)
 
 
 if __name__ == "__main__":

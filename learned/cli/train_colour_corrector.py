@@ -17,7 +17,7 @@ from pathlib import Path
 from learned.config import HelpFormatter, add_options, given_options, load_file, merged
 from learned.training.colour_corrector import CorrectorTrainConfig, resumed_config, train_corrector
 from learned.training.train import TrainingDiverged
-from learned.cli.messages import one_line
+from learned.cli.messages import run_command
 from perception.errors import UserError
 
 # What --resume takes from the command line; the rest is the run's own.
@@ -51,18 +51,14 @@ def config_from_args(args) -> CorrectorTrainConfig:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
+
+    def body():
         report = train_corrector(config_from_args(args), args.out, resume=args.resume, device=args.device)
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(report, indent=2))
-    except UserError as error:
-        print(f"train-colour-corrector: error: {one_line(error)}", file=sys.stderr)
-        return 2
-    except (TrainingDiverged, OSError) as error:
-        print(f"train-colour-corrector: error: {one_line(error)}", file=sys.stderr)
-        return 1
-    return 0
+
+    return run_command("train-colour-corrector", body, faults=(TrainingDiverged, OSError))
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from pathlib import Path
 from learned.config import HelpFormatter
 from learned.reporting.markdown import write_between_markers
 from stack.reporting.closed_loop_table import BEGIN, END, gather, markdown, plot
-from learned.cli.messages import one_line
+from learned.cli.messages import run_command
 from perception.errors import UserError
 
 
@@ -33,22 +33,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
+
+    def body():
         missing = [path for path in args.results if not path.is_file()]
         if missing:
             raise UserError(f"{missing[0]}: no such file (the default, results/closed_loop.jsonl, is relative "
                              "to the working directory: run from the checkout, or name the files)")
         rows = gather(args.results)
-    except UserError as error:
-        print(f"closed-loop-table: error: {one_line(error)}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"closed-loop-table: error: {one_line(error)}", file=sys.stderr)
-        return 1
-    write_between_markers(args.markdown, markdown(rows), BEGIN, END)
-    plot(rows, args.png)
-    print(f"wrote {len(rows)} rows to {args.markdown} and {args.png}")
-    return 0
+        write_between_markers(args.markdown, markdown(rows), BEGIN, END)
+        plot(rows, args.png)
+        print(f"wrote {len(rows)} rows to {args.markdown} and {args.png}")
+
+    return run_command("closed-loop-table", body)
 
 
 if __name__ == "__main__":

@@ -13,8 +13,7 @@ from learned.data.dataset import open_dataset
 from learned.training.evaluation import check_limit, evaluate_offline
 from learned.reporting.results import OVERALL, command_line, results_document, tally_records, write_document
 from stack.cli.common import add_predictor_options, predictor_from_args, predictor_options
-from learned.cli.messages import one_line
-from perception.errors import UserError
+from learned.cli.messages import run_command
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -36,34 +35,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    try:
+
+    def body():
         check_limit(args.limit)
         predictor = predictor_from_args(args)
         with open_dataset(args.data) as dataset:
             split = dataset.attrs["split"]
             results = evaluate_offline(predictor, dataset, args.limit, swap_demos=args.swap_demos,
                                        swap_seed=args.swap_seed)
-    except UserError as error:
-        print(f"eval-offline: error: {one_line(error)}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"eval-offline: error: {one_line(error)}", file=sys.stderr)
-        return 1
-    records = [dataclasses.asdict(r) for r in results]
-    overall = tally_records(records)
-    low, high = overall["ci95"]
-    swapped = " with swapped demos" if args.swap_demos else ""
-    print(f"{args.predictor} on {split}{swapped}: {overall['successes']}/{overall['trials']} "
-          f"({100 * overall['rate']:.1f}%, 95% CI {100 * low:.1f}-{100 * high:.1f}%)")
-    if args.json:
-        settings = {"predictor": args.predictor, "checkpoint": str(args.checkpoint) if args.checkpoint else None,
-                    "head": getattr(predictor, "head", None), "data": str(args.data), "split": split,
-                    "limit": args.limit, "swap_demos": args.swap_demos,
-                    "swap_seed": args.swap_seed if args.swap_demos else None,
-                    "predictor_options": predictor_options(args.predictor_option)}
-        write_document(results_document("eval-offline", command_line("eval-offline", argv), settings, records,
-                                        {OVERALL: overall}), args.json)
-    return 0
+        records = [dataclasses.asdict(r) for r in results]
+        overall = tally_records(records)
+        low, high = overall["ci95"]
+        swapped = " with swapped demos" if args.swap_demos else ""
+        print(f"{args.predictor} on {split}{swapped}: {overall['successes']}/{overall['trials']} "
+              f"({100 * overall['rate']:.1f}%, 95% CI {100 * low:.1f}-{100 * high:.1f}%)")
+        if args.json:
+            settings = {"predictor": args.predictor, "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+                        "head": getattr(predictor, "head", None), "data": str(args.data), "split": split,
+                        "limit": args.limit, "swap_demos": args.swap_demos,
+                        "swap_seed": args.swap_seed if args.swap_demos else None,
+                        "predictor_options": predictor_options(args.predictor_option)}
+            write_document(results_document("eval-offline", command_line("eval-offline", argv), settings, records,
+                                            {OVERALL: overall}), args.json)
+
+    return run_command("eval-offline", body)
 
 
 if __name__ == "__main__":
