@@ -8,9 +8,9 @@ import torch
 
 from learned.methods.base import SupportLabels
 from learned.methods.registry import build_model, inner_step_size
-from learned.data.task_data import MetaBatch
 from learned.training.maml import InnerLoopConfig, module_params
 from learned.training.train import adapt_to_demo, meta_loss
+from helpers.batches import random_meta_batch
 from perception.errors import UserError
 
 R = 32
@@ -23,16 +23,7 @@ ALL_CELLS = [(m, h, b) for m, h, b in itertools.product(POLICY_METHODS, HEADS, (
 
 
 def _batch(tasks=2, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    return MetaBatch(
-        support=torch.rand(tasks, 3, 3, R, R, generator=g),
-        query=torch.rand(tasks, 3, R, R, generator=g),
-        place_W=torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
-        cell_index=torch.randint(0, 64, (tasks,), generator=g),
-        support_labels=SupportLabels(torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
-                                     torch.randint(0, 64, (tasks,), generator=g)),
-        query_demo=None,
-    )
+    return random_meta_batch(tasks, R, seed, query_demo=False)
 
 
 def _loss_after_training(model, steps=6):

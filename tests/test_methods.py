@@ -16,23 +16,15 @@ from learned.predictors.registry import available_goal_predictors, make_goal_pre
 from learned.training.maml import InnerLoopConfig
 from learned.methods.base import SupportLabels
 from learned.methods.registry import build_model, method_names
-from learned.data.task_data import MetaBatch
 from learned.training.train import PEAK_HEAD, meta_loss
+from helpers.batches import random_meta_batch
 from stack.cli.make_demos import main as make_demos
 
 R = 32
 
 
 def _batch(tasks=3, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    return MetaBatch(
-        support=torch.rand(tasks, 3, 3, R, R, generator=g),
-        query=torch.rand(tasks, 3, R, R, generator=g),
-        place_W=torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
-        cell_index=torch.randint(0, 64, (tasks,), generator=g),
-        support_labels=SupportLabels(torch.rand(tasks, 3, generator=g) * 0.3 + 0.3, torch.randint(0, 64, (tasks,), generator=g)),
-        query_demo=torch.rand(tasks, 3, 3, R, R, generator=g),
-    )
+    return random_meta_batch(tasks, R, seed)
 
 
 def _inner(method):

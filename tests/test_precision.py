@@ -5,24 +5,14 @@ import json
 
 import pytest
 import torch
+from helpers.batches import random_meta_batch
 from safetensors.torch import load_file
 
 from learned.cli.meta_train import train_main
-from learned.data.task_data import MetaBatch
-from learned.methods.base import SupportLabels
 from learned.methods.registry import build_model
 from learned.training.precision import autocast, check_precision, gradient_agreement
 from learned.training.train import TrainConfig, task_losses
 from perception.errors import UserError
-
-
-def _batch(tasks: int, resolution: int) -> MetaBatch:
-    generator = torch.Generator().manual_seed(0)
-    return MetaBatch(support=torch.rand(tasks, 3, 3, resolution, resolution, generator=generator),
-                     query=torch.rand(tasks, 3, resolution, resolution, generator=generator),
-                     place_W=torch.rand(tasks, 3, generator=generator) * 0.3 + 0.3,
-                     cell_index=torch.randint(0, 64, (tasks,), generator=generator),
-                     support_labels=SupportLabels(torch.full((tasks, 3), float("nan")), torch.full((tasks,), -1)))
 
 
 @pytest.mark.parametrize("method", ["daml", "mlma-daml++"])
@@ -30,7 +20,7 @@ def test_the_bf16_meta_gradient_points_where_float32s_does(method):
     torch.manual_seed(0)
     model = build_model(method, resolution=32, channels=8)
     inner = TrainConfig.for_method(method).inner
-    batch = _batch(2, 32)
+    batch = random_meta_batch(2, 32, query_demo=False)
 
     def loss():
         return task_losses(model, batch, inner, core="loop").mean()
