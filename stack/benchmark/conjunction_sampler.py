@@ -16,6 +16,7 @@ from stack.benchmark.scenario_sampler import (
     SamplingError,
     _is_free,
     _place_loose,
+    sample_distractor_shape,
     sample_object_shape,
 )
 from stack.benchmark.tasks import NoFreeHue, object_rgba
@@ -90,9 +91,7 @@ def _layout(rng, seed, appearances, target, num_loose, camera, views, held_out) 
         OBJECT_RADIUS, OBJECT_CLEARANCE,
     )
     for index in range(num_loose):
-        shape = "box" if rng.uniform() < 0.6 else "cylinder"
-        side = float(rng.uniform(0.03, 0.05))
-        size = [side, float(rng.uniform(0.03, 0.05)) if shape == "box" else side, float(rng.uniform(0.03, 0.06))]
+        shape, size = sample_distractor_shape(rng, (0.03, 0.05), (0.03, 0.06))
         scenario.distractors.append(
             _place_loose(rng, footprints, f"distractor{index}", shape, size,
                          conjunction.distractor_rgba(rng, held_out), (0.22, 0.75), ITEM_CLEARANCE)

@@ -108,15 +108,21 @@ def _sample_layout(rng, seed, num_bins, num_distractors, task, camera, extra_cam
         OBJECT_RADIUS, OBJECT_CLEARANCE,
     )
     for index in range(num_loose):
-        shape = "box" if rng.uniform() < 0.6 else "cylinder"
-        side = float(rng.uniform(0.03, 0.06))
-        size = [side, float(rng.uniform(0.03, 0.06)) if shape == "box" else side,
-                float(rng.uniform(0.03, 0.07))]
+        shape, size = sample_distractor_shape(rng, (0.03, 0.06), (0.03, 0.07))
         scenario.distractors.append(
             _place_loose(rng, footprints, f"distractor{index}", shape, size, distractor_rgba(rng, held_out),
                          (0.25, 0.75), ITEM_CLEARANCE)
         )
     return scenario
+
+
+def sample_distractor_shape(rng: np.random.Generator, sides: tuple[float, float],
+                            heights: tuple[float, float]) -> tuple[str, list[float]]:
+    """A loose distractor's shape and size: a box (six in ten) or a cylinder, its sides drawn
+    from `sides` and its height from `heights` (metres)."""
+    shape = "box" if rng.uniform() < 0.6 else "cylinder"
+    side = float(rng.uniform(*sides))
+    return shape, [side, float(rng.uniform(*sides)) if shape == "box" else side, float(rng.uniform(*heights))]
 
 
 def sample_object_shape(rng: np.random.Generator) -> tuple[str, list[float]]:
