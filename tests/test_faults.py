@@ -144,6 +144,30 @@ def _make_demos_command(out, tasks):
             "--scenes-per-task", "2", "--resolution", "32", "--out", str(out), "--workers", "2", "--chunk", "1"]
 
 
+def _kill_a_worker_once_a_part_is_written(process, out) -> float:
+    """Waits until make-demos (`process`, writing `out`) has a part file on disk, kills one of
+    its worker processes with SIGKILL and returns when it did (time.monotonic())."""
+    import os
+    import signal
+    import subprocess
+    import time
+    from pathlib import Path
+
+    parts = out.with_name(out.name + ".parts")
+    for _ in range(600):  # poll until the first part is on disk (at most 600 polls 0.2 s apart)
+        if parts.is_dir() and list(parts.glob("part_*.h5")):
+            break
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.2)
+    children = subprocess.run(["pgrep", "-P", str(process.pid)], capture_output=True, text=True).stdout.split()
+    workers = [int(pid) for pid in children
+               if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")]
+    assert workers, "no worker process found"
+    killed = time.monotonic()
+    os.kill(workers[0], signal.SIGKILL)
+    return killed
+
+
 def test_make_demos_workers_do_not_import_from_the_working_directory(tmp_path):
     """A `multiprocessing/` package in the working directory would shadow the standard library
     in every spawned worker; the workers never look there."""
@@ -161,26 +185,13 @@ def test_make_demos_workers_do_not_import_from_the_working_directory(tmp_path):
 def test_a_dead_make_demos_worker_ends_the_run_and_the_parts_stay(tmp_path):
     """One worker is killed mid-run: the run ends with one line and exit 1 instead of hanging,
     and the parts already written stay for the rerun."""
-    import os
-    import signal
     import subprocess
-    import time
-    from pathlib import Path
 
     out = tmp_path / "train.h5"
     process = subprocess.Popen(_make_demos_command(out, 6), cwd=tmp_path, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
+    _kill_a_worker_once_a_part_is_written(process, out)
     parts = out.with_name(out.name + ".parts")
-    for _ in range(600):  # poll until the first part is on disk (at most 600 polls 0.2 s apart)
-        if parts.is_dir() and list(parts.glob("part_*.h5")):
-            break
-        assert process.poll() is None, process.communicate()
-        time.sleep(0.2)
-    children = subprocess.run(["pgrep", "-P", str(process.pid)], capture_output=True, text=True).stdout.split()
-    workers = [int(pid) for pid in children
-               if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")]
-    assert workers, "no worker process found"
-    os.kill(workers[0], signal.SIGKILL)
     try:
         _, err = process.communicate(timeout=120)
     except subprocess.TimeoutExpired:
@@ -558,11 +569,8 @@ def test_a_corrupt_part_is_named_and_rendered_again(tmp_path, capsys, monkeypatc
 @pytest.mark.slow
 def test_a_killed_worker_ends_make_demos_within_30_s_and_the_rerun_equals_a_clean_run(tmp_path):
     """Groups 3 and 10 (the issue's done-when): kill -9 of one worker."""
-    import os
-    import signal
     import subprocess
     import time
-    from pathlib import Path
 
     clean = tmp_path / "clean" / "train.h5"
     clean.parent.mkdir()
@@ -570,18 +578,7 @@ def test_a_killed_worker_ends_make_demos_within_30_s_and_the_rerun_equals_a_clea
     out = tmp_path / "train.h5"
     process = subprocess.Popen(_make_demos_command(out, 6), cwd=tmp_path, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
-    parts = out.with_name(out.name + ".parts")
-    for _ in range(600):
-        if parts.is_dir() and list(parts.glob("part_*.h5")):
-            break
-        assert process.poll() is None, process.communicate()
-        time.sleep(0.2)
-    children = subprocess.run(["pgrep", "-P", str(process.pid)], capture_output=True, text=True).stdout.split()
-    workers = [int(pid) for pid in children
-               if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")]
-    assert workers, "no worker process found"
-    killed = time.monotonic()
-    os.kill(workers[0], signal.SIGKILL)
+    killed = _kill_a_worker_once_a_part_is_written(process, out)
     _, err = process.communicate(timeout=120)
     took = time.monotonic() - killed
     if process.returncode == 0:
