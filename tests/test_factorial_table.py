@@ -65,3 +65,23 @@ def test_rows_are_tested_against_the_best_floors_on_the_same_pairs():
     table = factorial_markdown([row], floors)
     assert "vs random (20.0%)" in table and "vs hue-histogram (50.0%)" in table
     assert "| r seed 0 | 3 / 0, p = 0.25 | 5 / 5, p = 1 |" in table
+
+
+def test_the_final_table_counts_the_seeds_that_read_the_demo():
+    from learned.reporting.factorial import final_markdown
+
+    def seed(number, own, swapped):
+        return {"label": f"cell_s{number}", "method": "tar-mil", "head": "CL", "hue_bins": 0, "switches": [],
+                "inner_step": 0.005, "iterations": 1500, "seed": number, "data": "v.h5", "own": "1", "swapped": "0",
+                "final": {"data": "t.h5", "split": "test1", "own": own, "swapped": swapped}}
+
+    floors = [{"predictor": "random", "data": "t.h5", "own": [2, 10], "swapped": [2, 10], "own_bits": "1100000000"},
+              {"predictor": "hue-histogram", "data": "t.h5", "own": [9, 10], "swapped": [1, 10]},
+              {"predictor": "constant", "data": "other.h5", "own": [9, 10], "swapped": [9, 10]}]
+    table = final_markdown([seed(0, "1111100000", "1000000000"), seed(1, "1110000000", "1100000000"),
+                            seed(2, "1111000000", "0000000000")], floors)
+    # seed 0: 50 vs floor 20 and gap 40; seed 1: 30 (10 over the floor); seed 2: 40 vs 20, gap 40.
+    assert "| tar-mil, CL, RGB, step 0.005 | test1 (10 pairs) | 0 | 50.0 [24-76] | 10.0 | +40.0 | random 20.0 | 3 / 0, p = 0.25 | yes |" in table
+    assert "| 1 | 30.0" in table and table.count("| no |") == 1
+    assert "- tar-mil, CL, RGB, step 0.005: 2 of 3 seeds read the demo." in table
+    assert final_markdown([], floors) == "No run has a final score yet."

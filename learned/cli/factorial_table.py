@@ -13,6 +13,8 @@ RUN/eval_own.json and RUN/eval_swapped.json:
 
 and, for the held-out-hue columns, the same into RUN/heldout_own.json and
 RUN/heldout_swapped.json on a validation split of held-out hues (make-demos --split test1 --seed 1).
+Once a cell's config is frozen, its final scores on the test split go into RUN/test1_own.json
+and RUN/test1_swapped.json (RUN/test3_*.json for MIL); the final table lists them by seed.
 """
 
 from __future__ import annotations
@@ -30,6 +32,10 @@ MARKERS = ("<!-- factorial table: begin -->", "<!-- factorial table: end -->")
 OWN, SWAPPED = "eval_own.json", "eval_swapped.json"
 # Optional: the same two scores on a validation split of held-out hues (make-demos --split test1 --seed 1).
 HELDOUT_OWN, HELDOUT_SWAPPED = "heldout_own.json", "heldout_swapped.json"
+# Optional: the final scoring on the method's test split (test1; test3 for MIL, whose demos are
+# the robot's), once the cell's config is frozen.
+FINAL = {"test1": ("test1_own.json", "test1_swapped.json"), "test3": ("test3_own.json", "test3_swapped.json")}
+FINAL_MARKERS = ("<!-- factorial final: begin -->", "<!-- factorial final: end -->")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,7 +88,9 @@ def main(argv=None) -> int:
             heldout = None
             if (run / HELDOUT_OWN).is_file() and (run / HELDOUT_SWAPPED).is_file():
                 heldout = tuple(json.loads((run / name).read_text()) for name in (HELDOUT_OWN, HELDOUT_SWAPPED))
-            record = factorial.run_record(run, *documents, heldout=heldout)
+            final = next((tuple(json.loads((run / name).read_text()) for name in names)
+                          for names in FINAL.values() if all((run / name).is_file() for name in names)), None)
+            record = factorial.run_record(run, *documents, heldout=heldout, final=final)
             from learned.training.runs import read_validation
 
             record["curve"] = [[v["step"], v["success"].get(record["main_head"])] for v in read_validation(run)]
@@ -102,10 +110,13 @@ def main(argv=None) -> int:
         table = factorial.factorial_markdown(everything, floors)
         if args.table:
             print(table)
+            print(factorial.final_markdown(everything, floors))
         if args.markdown:
             from learned.reporting.markdown import write_between_markers
 
             write_between_markers(args.markdown, f"{MARKERS[0]}\n{table}\n{MARKERS[1]}", *MARKERS)
+            final_table = factorial.final_markdown(everything, floors)
+            write_between_markers(args.markdown, f"{FINAL_MARKERS[0]}\n{final_table}\n{FINAL_MARKERS[1]}", *FINAL_MARKERS)
         if args.png:
             factorial.plot_curves(everything, args.png, floors)
 

@@ -45,10 +45,12 @@ def main_head(heads: list[str]) -> str:
     return "C" if "C" in heads else "F"
 
 
-def run_record(run: Path, own: dict, swapped: dict, label: str | None = None, heldout: tuple[dict, dict] | None = None) -> dict:
+def run_record(run: Path, own: dict, swapped: dict, label: str | None = None, heldout: tuple[dict, dict] | None = None,
+               final: tuple[dict, dict] | None = None) -> dict:
     """The compact record of one run from its config.json and its two meta-eval documents
     (and, with `heldout`, the own and swapped documents of a validation split of held-out
-    hues: `make-demos --split test1 --seed 1`)."""
+    hues: `make-demos --split test1 --seed 1`; with `final`, those of the final scoring on
+    the method's test split, test1 or test3, once its config is frozen)."""
     config = json.loads((Path(run) / "config.json").read_text())
     model, train = config["model"], config["train"]
     head = main_head(config["heads"])
@@ -67,8 +69,13 @@ def run_record(run: Path, own: dict, swapped: dict, label: str | None = None, he
         "seed": train["seed"], "channels": model["channels"], "resolution": model["resolution"],
         "split": settings.get("split"), "data": settings.get("data"), "main_head": head,
         "own": own_bits, "swapped": swapped_bits, "run": str(run),
-    } | ({"heldout": {"data": heldout[0]["settings"].get("data"), "own": _bits(heldout[0], head)[0],
-                      "swapped": _bits(heldout[1], head)[0]}} if heldout else {})
+    } | ({"heldout": _scored(heldout, head)} if heldout else {}) | ({"final": _scored(final, head)} if final else {})
+
+
+def _scored(documents: tuple[dict, dict], head: str) -> dict:
+    own, swapped = documents
+    return {"data": own["settings"].get("data"), "split": own["settings"].get("split"),
+            "own": _bits(own, head)[0], "swapped": _bits(swapped, head)[0]}
 
 
 def read_records(path: Path) -> list[dict]:
@@ -230,3 +237,63 @@ def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = Non
     path.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(path, dpi=110)
     plt.close(figure)
+
+
+# A method reads the demo (the methods issue's criterion) when, on its test split, its own-demo
+# success beats the best demo-free floor by this many points and its own-minus-swapped gap is
+# at least as large.
+READS_DEMO_MARGIN = 15.0
+DEMO_FREE = ("constant", "bin-centroid", "random", "random-cell")
+
+
+def cell_of(record: dict) -> tuple:
+    """What a run's row is, seeds aside: method, head, input, switches and inner step."""
+    return (record["method"], record["head"], record["hue_bins"], tuple(record.get("switches", [])),
+            record["inner_step"], record["iterations"])
+
+
+def final_markdown(records: list[dict], floors: list[dict]) -> str:
+    """The final scores: each frozen cell's seeds on its test split (own, swapped, gap), the
+    best demo-free floor of that split, McNemar's test against it on the same pairs, and how
+    many seeds meet the criterion (own >= floor + 15 points and gap >= 15 points)."""
+    scored = [r for r in records if r.get("final")]
+    if not scored:
+        return "No run has a final score yet."
+    lines = [f"Final scoring on the test splits (seed 0 files), after each config was frozen. A seed reads the demo "
+             f"when its own-demo success beats the split's best demo-free floor ({', '.join(DEMO_FREE)}) by at "
+             f"least {READS_DEMO_MARGIN:.0f} points and its own - swapped gap is at least {READS_DEMO_MARGIN:.0f} "
+             "points. vs floor: McNemar's exact test of the row (own demo) against that floor on the same pairs "
+             "(pairs only the row gets right / only the floor gets right, p).", "",
+             "| cell | split | seed | own | swapped | gap | best demo-free floor | vs floor | reads the demo |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    cells: dict[tuple, list[dict]] = {}
+    for r in scored:
+        cells.setdefault(cell_of(r), []).append(r)
+    summary = []
+    for cell, runs in cells.items():
+        passed = 0
+        for r in sorted(runs, key=lambda r: r["seed"]):
+            final = r["final"]
+            own, swapped = rate(final["own"]), rate(final["swapped"])
+            free = [f for f in floors if f["predictor"] in DEMO_FREE and f.get("data") == final["data"]]
+            best = max(free, key=lambda f: f["own"][0] / f["own"][1]) if free else None
+            floor_rate = 100.0 * best["own"][0] / best["own"][1] if best else None
+            versus = ""
+            if best and best.get("own_bits") and len(best["own_bits"]) == len(final["own"]):
+                only_row, only_floor, p = mcnemar_exact(final["own"], best["own_bits"])
+                versus = f"{only_row} / {only_floor}, p = {p:.2g}"
+            reads = floor_rate is not None and own - floor_rate >= READS_DEMO_MARGIN and own - swapped >= READS_DEMO_MARGIN
+            passed += reads
+            low, high = wilson_interval(final["own"].count("1"), len(final["own"]))
+            shown_floor = f"{best['predictor']} {floor_rate:.1f}" if best else "not recorded"
+            lines.append(f"| {_cell_name(r)} | {final['split']} ({len(final['own'])} pairs) | {r['seed']} | "
+                         f"{own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | {swapped:.1f} | {own - swapped:+.1f} | "
+                         f"{shown_floor} | {versus} | {'yes' if reads else 'no'} |")
+        summary.append(f"- {_cell_name(runs[0])}: {passed} of {len(runs)} seeds read the demo.")
+    return "\n".join(lines + [""] + summary)
+
+
+def _cell_name(record: dict) -> str:
+    shown_input = "RGB + hue" if record["hue_bins"] else "RGB"
+    parts = [record["method"], record["head"], shown_input] + record.get("switches", []) + [f"step {record['inner_step']:g}"]
+    return ", ".join(parts)
