@@ -119,10 +119,9 @@ def _heldout_cell(heldout: dict | None) -> str:
     return f"{rate(heldout['own']):.1f} / {rate(heldout['swapped']):.1f}"
 
 
-def _heldout_floor(floor: dict, floors: list[dict]) -> str:
-    """The same predictor's own / swapped on the held-out validation split, if recorded."""
-    match = [f for f in floors if f["predictor"] == floor["predictor"] and f.get("split") == "test1"
-             and f.get("data") != floor.get("data")]
+def _heldout_floor(floor: dict, floors: list[dict], heldout_data: set) -> str:
+    """The same predictor's own / swapped on the runs' held-out validation split, if recorded."""
+    match = [f for f in floors if f["predictor"] == floor["predictor"] and f.get("data") in heldout_data]
     if not match:
         return ""
     return f"{100 * match[0]['own'][0] / match[0]['own'][1]:.1f} / {100 * match[0]['swapped'][0] / match[0]['swapped'][1]:.1f}"
@@ -147,6 +146,7 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
         return "No factorial runs recorded."
     split_data = {r["data"] for r in records}
     floor_rows = [f for f in floors if f.get("data") in split_data or not split_data - {None}]
+    heldout_data = {r["heldout"]["data"] for r in records if r.get("heldout")}
     pairs = len(records[0]["own"])
     lines.append(f"Scored on {', '.join(sorted(str(d) for d in split_data))} ({pairs} pairs; validation only). "
                  "Own demo / swapped demo, % success of the main head (C if the row has one, else F); gap = own - swapped; "
@@ -163,7 +163,7 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
         swapped = 100.0 * f["swapped"][0] / f["swapped"][1]
         low, high = wilson_interval(*f["own"])
         lines.append(f"| floor: {f['predictor']} | | | | | | | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
-                     f"{swapped:.1f} | {own - swapped:+.1f} | | {_heldout_floor(f, floors)} | | | |")
+                     f"{swapped:.1f} | {own - swapped:+.1f} | | {_heldout_floor(f, floors, heldout_data)} | | | |")
     for r in records:
         own, swapped = rate(r["own"]), rate(r["swapped"])
         low, high = wilson_interval(r["own"].count("1"), len(r["own"]))
