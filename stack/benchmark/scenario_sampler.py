@@ -5,6 +5,7 @@ inside the arm's top-down reach.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -123,6 +124,42 @@ def sample_distractor_shape(rng: np.random.Generator, sides: tuple[float, float]
     shape = "box" if rng.uniform() < 0.6 else "cylinder"
     side = float(rng.uniform(*sides))
     return shape, [side, float(rng.uniform(*sides)) if shape == "box" else side, float(rng.uniform(*heights))]
+
+
+# A distractor whose colour is this close to the held object's (chromaticity, rgb / sum, the
+# measure perception.objects matches colours by) is a twin the operator's "the cyan cylinder"
+# cannot tell apart: perception's tolerance (0.06) and ambiguity margin (0.015), with room for
+# the rendered colour to drift from the specified one.
+TWIN_CHROMATICITY = 0.1
+
+
+def with_distinct_pick(scenario: Scenario, held_out: bool) -> Scenario:
+    """The scene with every distractor that looks like the held object recoloured, so that the
+    object to pick, named by its appearance, is the only one of that look (what an episode of
+    pick-to-bin asks for). A recoloured distractor draws from its own generator, seeded by the
+    scene's seed and its index, so no other part of the scene changes; the demo datasets keep
+    their scenes as `sample_scenario` lays them out."""
+    from perception.objects import chromaticity
+
+    target = chromaticity(scenario.object.rgba[:3])
+
+    def twin(rgba) -> bool:
+        return float(np.linalg.norm(chromaticity(rgba[:3]) - target)) < TWIN_CHROMATICITY
+
+    distractors = []
+    for index, distractor in enumerate(scenario.distractors):
+        if twin(distractor.rgba):
+            rng = np.random.default_rng([scenario.seed, 1, index])
+            rgba = distractor_rgba(rng, held_out)
+            for _ in range(_MAX_TRIES):
+                if not twin(rgba):
+                    break
+                rgba = distractor_rgba(rng, held_out)
+            else:
+                raise SamplingError(f"seed {scenario.seed}: no colour for {distractor.name} unlike the object's")
+            distractor = dataclasses.replace(distractor, rgba=rgba)
+        distractors.append(distractor)
+    return dataclasses.replace(scenario, distractors=distractors)
 
 
 def sample_object_shape(rng: np.random.Generator) -> tuple[str, list[float]]:

@@ -22,7 +22,7 @@ from stack.reporting.shown_frames import shown_frames_path
 from stack.sim.episode import STATES, EpisodeResult, run_episode
 from stack.sim.meshcat_view import LAYERS, set_layer_visible
 from stack.sim.scenario import CameraSpec, Scenario, load_scenario
-from stack.benchmark.scenario_sampler import SamplingError, sample_scenario
+from stack.benchmark.scenario_sampler import SamplingError, sample_scenario, with_distinct_pick
 from stack.sim.station import DEFAULT_TIME_STEP
 from learned.cli.messages import one_line
 from perception.errors import UserError
@@ -98,7 +98,9 @@ def scenario_for(args, predictor: GoalPredictor, fixed: Scenario | None, seed: i
         return dataclasses.replace(fixed, camera=camera_for(predictor, fixed.camera))
     # The scene is laid out for the default robot camera, whatever the predictor reads, so a
     # seed is the same scene for every predictor; only the rendering size follows the predictor.
-    scenario = sample_scenario(seed, task=task, camera=CameraSpec(), held_out=args.appearances == "held-out")
+    held_out = args.appearances == "held-out"
+    # The object to pick is named by its look; no distractor may share it.
+    scenario = with_distinct_pick(sample_scenario(seed, task=task, camera=CameraSpec(), held_out=held_out), held_out)
     return dataclasses.replace(scenario, camera=camera_for(predictor, scenario.camera))
 
 
