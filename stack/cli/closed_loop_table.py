@@ -14,7 +14,7 @@ from pathlib import Path
 
 from learned.config import HelpFormatter
 from learned.reporting.markdown import write_between_markers
-from stack.reporting.closed_loop_table import BEGIN, END, gather, markdown, plot
+from stack.reporting.closed_loop_table import gather, markdown, markers, plot
 from learned.cli.messages import run_command
 from perception.errors import UserError
 
@@ -28,6 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the page whose closed-loop markers receive the table, the rest kept (default: %(default)s)")
     parser.add_argument("--png", type=Path, default=Path("out/closed_loop.png"),
                         help="the table as a bar chart (default: %(default)s)")
+    parser.add_argument("--section", default=None,
+                        help="write between the markers of this named table instead of the default one "
+                             "(<!-- closed-loop table NAME: begin/end -->), for a second table in the page")
     return parser
 
 
@@ -40,7 +43,7 @@ def main(argv=None) -> int:
             raise UserError(f"{missing[0]}: no such file (the default, results/closed_loop.jsonl, is relative "
                              "to the working directory: run from the checkout, or name the files)")
         rows = gather(args.results)
-        write_between_markers(args.markdown, markdown(rows), BEGIN, END)
+        write_between_markers(args.markdown, markdown(rows, args.section), *markers(args.section))
         plot(rows, args.png)
         print(f"wrote {len(rows)} rows to {args.markdown} and {args.png}")
 

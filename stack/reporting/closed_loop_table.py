@@ -19,6 +19,14 @@ from perception.errors import UserError
 
 BEGIN = "<!-- closed-loop table: begin -->"
 END = "<!-- closed-loop table: end -->"
+
+
+def markers(section: str | None = None) -> tuple[str, str]:
+    """The page's markers of the table: the default table's, or those of a named section
+    (a second table in the same page, for example one of other scenes)."""
+    if not section:
+        return BEGIN, END
+    return f"<!-- closed-loop table {section}: begin -->", f"<!-- closed-loop table {section}: end -->"
 COLUMNS = (("human", "human demo"), ("noisy", "noisy human demo"), ("robot", "robot demo"), ("none", "no demo"))
 
 
@@ -56,8 +64,9 @@ def format_cell(entry: dict | None) -> str:
     return f"{s['successes']}/{s['trials']} ({100 * s['rate']:.0f}%, CI {100 * low:.0f}-{100 * high:.0f})"
 
 
-def markdown(rows: dict[str, dict[str, dict]]) -> str:
-    lines = [BEGIN, "", "| predictor | " + " | ".join(title for _, title in COLUMNS) + " |",
+def markdown(rows: dict[str, dict[str, dict]], section: str | None = None) -> str:
+    begin, end = markers(section)
+    lines = [begin, "", "| predictor | " + " | ".join(title for _, title in COLUMNS) + " |",
              "|---|" + "---|" * len(COLUMNS)]
     for label, cells in rows.items():
         lines.append(f"| {label} | " + " | ".join(format_cell(cells.get(key)) for key, _ in COLUMNS) + " |")
@@ -66,7 +75,7 @@ def markdown(rows: dict[str, dict[str, dict]]) -> str:
         for key, _ in COLUMNS:
             if key in cells:
                 lines.append(f"- {label}, {key}: `{cells[key]['command']}`")
-    lines += ["", END]
+    lines += ["", end]
     return "\n".join(lines)
 
 
