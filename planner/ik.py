@@ -20,6 +20,11 @@ class IkOptions:
     influence_distance: float = 0.03
     # Weight of staying near the seed: keeps consecutive solutions on one IK branch.
     seed_cost_weight: float = 1.0
+    # Solve first without the minimum-distance constraint and keep that solution when it is
+    # clear of every obstacle by min_distance anyway: a feasible point of the constrained
+    # problem, found without the distance queries of every solver iteration (most waypoints
+    # lie in free space). Otherwise the constrained problem is solved from the same seed.
+    free_space_first: bool = True
 
 
 def solve_ik(
@@ -46,6 +51,10 @@ def solve_ik(
         return None, PlanFailure("invalid_goal", "target pose is not finite")
     p_WG = X_WG_desired.translation()
     for q in seeds:
+        if check_collision and options.free_space_first:
+            free = _solve_from_seed(world, X_WG_desired, q, options, free_yaw, False)
+            if free is not None and world.clearance(free, options.influence_distance) >= options.min_distance:
+                return free, None
         solution = _solve_from_seed(world, X_WG_desired, q, options, free_yaw, check_collision)
         if solution is not None:
             return solution, None

@@ -12,6 +12,7 @@ from pydrake.solvers import SnoptSolver, Solve, SolverOptions
 from pydrake.math import BsplineBasis, KnotVectorType
 from pydrake.trajectories import BsplineTrajectory
 
+from planner.collision import check_trajectory_collision_free
 from planner.limits import JointLimits
 from planner.world import PlanFailure, PlanningWorld
 
@@ -30,6 +31,12 @@ class SegmentOptions:
     # SNOPT tolerances: 1e-3 optimality is plenty for a path that is re-checked densely.
     major_optimality_tolerance: float = 1e-3
     major_feasibility_tolerance: float = 1e-5
+    # Solve first without the collision constraints and keep that trajectory when a dense
+    # check (no joint moving more than free_space_check_step between samples) finds it at
+    # least min_distance from every obstacle: a feasible point of the constrained problem
+    # that costs no more than its optimum. Otherwise the constrained problem is solved.
+    free_space_first: bool = True
+    free_space_check_step: float = 0.01
 
 
 def optimize_segment(
@@ -63,11 +70,19 @@ def optimize_segment(
         list(np.linspace(q_start, q_end, options.num_control_points)[:, :, None]),
     )
     with_collision = options.min_distance > 0 and options.num_collision_samples > 0
+    free = None
+    if with_collision and options.free_space_first:
+        free, _ = _solve(world, q_start, q_end, limits, options, straight, False)
+        if free is not None and check_trajectory_collision_free(
+            world, free, options.free_space_check_step, options.min_distance
+        ) is None:
+            return free, None
     trajectory, result = _solve(world, q_start, q_end, limits, options, straight, with_collision)
     if trajectory is None and with_collision:
         # The straight guess can sit deep in an obstacle; the collision-free solve then starts
         # from the unconstrained optimum instead (the manipulation course's two-step recipe).
-        free, _ = _solve(world, q_start, q_end, limits, options, straight, False)
+        if free is None:
+            free, _ = _solve(world, q_start, q_end, limits, options, straight, False)
         if free is not None:
             trajectory, result = _solve(world, q_start, q_end, limits, options, free, True)
     if trajectory is None:

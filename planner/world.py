@@ -24,6 +24,14 @@ class PlanningWorld:
         self.plant.SetPositions(self.plant_context, q)
         return self.tcp_frame.CalcPoseInWorld(self.plant_context)
 
+    def clearance(self, q: np.ndarray, influence: float) -> float:
+        """The smallest signed distance between two geometries that may collide at q, or
+        `influence` when every pair is at least that far apart."""
+        self.plant.SetPositions(self.plant_context, q)
+        query_object = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
+        pairs = query_object.ComputeSignedDistancePairwiseClosestPoints(influence)
+        return min((pair.distance for pair in pairs), default=influence)
+
     def geometry_name(self, geometry_id) -> str:
         query_object = self.plant.get_geometry_query_input_port().Eval(self.plant_context)
         inspector = query_object.inspector()

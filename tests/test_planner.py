@@ -137,3 +137,32 @@ def test_bad_inputs_are_refused_before_drake_sees_them(scenario_seed0, approach_
     assert trajectory is None and failure.reason == "invalid_goal"
     with pytest.raises(ValueError, match="finite"):
         JointLimits(np.zeros(2), np.ones(2), np.array([1.0, np.inf]), np.ones(2))
+
+
+def test_a_free_space_solution_is_kept_only_when_it_is_clear(scenario_seed0, approach_world, monkeypatch):
+    """IK and trajectory optimisation solve without the distance constraints first and keep
+    that solution only when it clears every obstacle by min_distance; otherwise the
+    constrained problem is solved (forced here by reporting every free-space answer as too
+    close), and either way the answer clears the obstacles."""
+    import planner.trajopt as trajopt
+    from planner.collision import PlanFailure
+    from planner.trajopt import SegmentOptions
+
+    home = np.array([0.0, -2.0, 1.9, -1.47, -1.5708, 0.0])
+    object_top = loose_object_resting_pose(scenario_seed0.object).translation() + [0, 0, 0.12]
+    X_WG = RigidTransform(top_down_rotation(0.0), object_top)
+    limits = planner_limits(approach_world)
+    kept, _ = solve_ik(approach_world, X_WG, home)
+    assert _min_distance(approach_world, kept) >= 0.01 - 1e-6
+    segment, failure = optimize_segment(approach_world, home, kept, limits)
+    assert failure is None
+    for t in sample_times(segment, SegmentOptions().free_space_check_step):
+        assert _min_distance(approach_world, segment.value(t).ravel()) >= 0.01 - 1e-6
+
+    monkeypatch.setattr(type(approach_world), "clearance", lambda self, q, influence: 0.0)
+    monkeypatch.setattr(trajopt, "check_trajectory_collision_free",
+                        lambda *args: PlanFailure("in_collision", "forced"))
+    constrained, failure = solve_ik(approach_world, X_WG, home)
+    assert failure is None and _min_distance(approach_world, constrained) >= 0.01 - 1e-4
+    segment, failure = optimize_segment(approach_world, home, constrained, limits)
+    assert failure is None and segment is not None
