@@ -128,3 +128,15 @@ def test_an_empty_or_nan_depth_image_is_a_named_failure():
         estimate = estimate_scene(depth, np.zeros((64, 64, 3), np.uint8), K, X_WC, ObjectDescription(YELLOW),
                                   (0.1, 3.0))
         assert estimate.object_to_pick is None and estimate.failure[0] == "no_depth"
+
+
+def test_a_seen_obstacle_box_is_cut_back_to_its_points_plus_the_margin():
+    """A 6 mm post standing inside one 2 cm column, the table seen all round it: its box is
+    the post plus MARGIN on each side, not the whole column."""
+    from perception.point_cloud.obstacles import MARGIN
+
+    post = _box_points((0.51, 0.01), 0.0, (0.006, 0.006, 0.06)).p_W
+    table = np.column_stack([np.random.default_rng(1).uniform([0.45, -0.05], [0.55, 0.05], (6000, 2)), np.zeros(6000)])
+    (box,) = obstacle_boxes(post, np.vstack([table, post]), 0.0)
+    np.testing.assert_allclose(box.size[:2], post[:, :2].max(axis=0) - post[:, :2].min(axis=0) + 2 * MARGIN, atol=1e-9)
+    assert box.size[0] < 0.02 and box.size[1] < 0.02

@@ -7,7 +7,10 @@ looks down, so the space under a seen surface, which it cannot see, counts as oc
 the camera sees no point in at all (hidden behind something taller) takes the height of the
 tallest occupied column within SHADOW_CELLS of it; unseen columns with no occupied column near
 them, and everything outside the camera's view, count as free. Equal columns are merged, along
-rows and then across rows, into as few boxes as that gives.
+rows and then across rows, into as few boxes as that gives. A box's side is then cut back to
+its points plus MARGIN where the camera saw past those points within the same columns (the
+table or anything beyond): so a box is no wider than what the camera saw of the obstacle,
+and rounded out to the grid only where it could not see.
 """
 
 from __future__ import annotations
@@ -39,27 +42,56 @@ def height_map(
     obstacle_W: the obstacles' points; seen_W: every point the camera returned (table included),
     which marks the columns it sees.
     """
+    heights, corner, _ = _height_map(obstacle_W, seen_W, table_height, cell)
+    return heights, corner
+
+
+def _height_map(obstacle_W, seen_W, table_height, cell):
+    """height_map, and per column the x-y extent of its obstacle points (lower x, lower y,
+    upper x, upper y; NaN where it holds none)."""
     if len(seen_W) == 0:
-        return np.zeros((0, 0)), np.zeros(2)
+        return np.zeros((0, 0)), np.zeros(2), np.zeros((0, 0, 4))
     corner = np.floor(seen_W[:, :2].min(axis=0) / cell) * cell
     shape = np.floor((seen_W[:, :2].max(axis=0) - corner) / cell).astype(int) + 1
     seen = np.zeros(shape, dtype=bool)
     seen_cells = np.floor((seen_W[:, :2] - corner) / cell).astype(int)
     seen[tuple(seen_cells.T)] = True
     heights = np.zeros(shape)
+    extent = np.full((*shape, 4), np.nan)
     if len(obstacle_W):
         cells = np.clip(np.floor((obstacle_W[:, :2] - corner) / cell).astype(int), 0, shape - 1)
         np.maximum.at(heights, tuple(cells.T), obstacle_W[:, 2] - table_height)
+        points, seen_lower, seen_upper = _extents(obstacle_W, cells, shape), *_extents(seen_W, seen_cells, shape)[:2]
+        # A side of a column may be cut back to its points only where the camera saw past
+        # them (a point of the table or of anything beyond, in the same column): a shadow
+        # right behind an obstacle keeps the whole cell.
+        lower, upper = points
+        for axis in range(2):
+            extent[..., axis] = np.where(seen_lower[..., axis] < lower[..., axis] - MARGIN, lower[..., axis], np.nan)
+            extent[..., 2 + axis] = np.where(seen_upper[..., axis] > upper[..., axis] + MARGIN, upper[..., axis], np.nan)
     shadow = ndimage.maximum_filter(heights, size=2 * SHADOW_CELLS + 1, mode="constant")
     heights = np.where(seen, heights, shadow)
+    extent[~seen] = np.nan
     occupied = heights > 0
     heights[occupied] = np.ceil(heights[occupied] / HEIGHT_STEP - 1e-9) * HEIGHT_STEP + MARGIN
-    return heights, corner
+    return heights, corner, extent
+
+
+def _extents(p_W: np.ndarray, cells: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
+    """Per column, the smallest and largest x and y of the points in it (inf / -inf: none)."""
+    lower = np.full((*shape, 2), np.inf)
+    upper = np.full((*shape, 2), -np.inf)
+    for axis in range(2):
+        np.minimum.at(lower[..., axis], tuple(cells.T), p_W[:, axis])
+        np.maximum.at(upper[..., axis], tuple(cells.T), p_W[:, axis])
+    return lower, upper
 
 
 def boxes_from_height_map(heights: np.ndarray, corner: np.ndarray, table_height: float,
-                          cell: float = CELL) -> list[ObstacleBox]:
-    """Runs of equal height along each row, then equal runs stacked across rows, as boxes."""
+                          cell: float = CELL, extent: np.ndarray | None = None) -> list[ObstacleBox]:
+    """Runs of equal height along each row, then equal runs stacked across rows, as boxes;
+    with `extent` (per column, its points' x-y extent, NaN for a hidden column), each box cut
+    back to its points' extent plus MARGIN wherever no hidden column holds its side."""
     runs_by_row = []
     for row in heights:
         runs, start = [], None
@@ -90,6 +122,8 @@ def boxes_from_height_map(heights: np.ndarray, corner: np.ndarray, table_height:
     for i0, i1, j0, j1, height in rectangles:
         lower = corner + np.array([i0, j0]) * cell
         upper = corner + np.array([i1 + 1, j1 + 1]) * cell
+        if extent is not None:
+            lower, upper = _cut_to_points(extent[i0:i1 + 1, j0:j1 + 1], lower, upper)
         boxes.append(ObstacleBox(
             np.array([*(lower + upper) / 2, table_height + height / 2]),
             np.array([*(upper - lower), height]),
@@ -97,7 +131,21 @@ def boxes_from_height_map(heights: np.ndarray, corner: np.ndarray, table_height:
     return boxes
 
 
+def _cut_to_points(extent: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A box's x-y bounds cut back to its points plus MARGIN, on each side where every column
+    along that side (the rectangle's first or last row or column) may be cut there."""
+    lower, upper = lower.copy(), upper.copy()
+    for axis in range(2):
+        first = np.take(extent[..., axis], 0, axis=axis)
+        last = np.take(extent[..., 2 + axis], -1, axis=axis)
+        if not np.isnan(first).any():
+            lower[axis] = max(lower[axis], float(first.min()) - MARGIN)
+        if not np.isnan(last).any():
+            upper[axis] = min(upper[axis], float(last.max()) + MARGIN)
+    return lower, upper
+
+
 def obstacle_boxes(obstacle_W: np.ndarray, seen_W: np.ndarray, table_height: float,
                    cell: float = CELL) -> list[ObstacleBox]:
-    heights, corner = height_map(obstacle_W, seen_W, table_height, cell)
-    return boxes_from_height_map(heights, corner, table_height, cell)
+    heights, corner, extent = _height_map(obstacle_W, seen_W, table_height, cell)
+    return boxes_from_height_map(heights, corner, table_height, cell, extent)
