@@ -119,11 +119,12 @@ def boxes_from_height_map(heights: np.ndarray, corner: np.ndarray, table_height:
     for run, i0 in open_runs.items():
         rectangles.append((i0, len(runs_by_row) - 1, *run))
     boxes = []
+    extent_lists = extent.tolist() if extent is not None else None
     for i0, i1, j0, j1, height in rectangles:
         lower = corner + np.array([i0, j0]) * cell
         upper = corner + np.array([i1 + 1, j1 + 1]) * cell
         if extent is not None:
-            lower, upper = _cut_to_points(extent[i0:i1 + 1, j0:j1 + 1], lower, upper)
+            lower, upper = _cut_to_points(extent_lists, i0, i1, j0, j1, lower, upper)
         boxes.append(ObstacleBox(
             np.array([*(lower + upper) / 2, table_height + height / 2]),
             np.array([*(upper - lower), height]),
@@ -131,17 +132,22 @@ def boxes_from_height_map(heights: np.ndarray, corner: np.ndarray, table_height:
     return boxes
 
 
-def _cut_to_points(extent: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A box's x-y bounds cut back to its points plus MARGIN, on each side where every column
-    along that side (the rectangle's first or last row or column) may be cut there."""
+def _cut_to_points(extent: list, i0: int, i1: int, j0: int, j1: int, lower: np.ndarray,
+                   upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds of the box over columns [i0, i1] x [j0, j1] cut back to its points plus
+    MARGIN, on each side where every column along that side (the rectangle's first or last
+    row or column) may be cut there. `extent` is the per-column extent as nested lists (NaN
+    where a side may not be cut): the sides are a few columns long, so plain floats are
+    faster than array slices."""
     lower, upper = lower.copy(), upper.copy()
-    for axis in range(2):
-        first = np.take(extent[..., axis], 0, axis=axis)
-        last = np.take(extent[..., 2 + axis], -1, axis=axis)
-        if not np.isnan(first).any():
-            lower[axis] = max(lower[axis], float(first.min()) - MARGIN)
-        if not np.isnan(last).any():
-            upper[axis] = min(upper[axis], float(last.max()) + MARGIN)
+    sides = ((0, [extent[i0][j][0] for j in range(j0, j1 + 1)]), (1, [extent[i][j0][1] for i in range(i0, i1 + 1)]))
+    for axis, values in sides:
+        if all(v == v for v in values):
+            lower[axis] = max(lower[axis], min(values) - MARGIN)
+    sides = ((0, [extent[i1][j][2] for j in range(j0, j1 + 1)]), (1, [extent[i][j1][3] for i in range(i0, i1 + 1)]))
+    for axis, values in sides:
+        if all(v == v for v in values):
+            upper[axis] = min(upper[axis], max(values) + MARGIN)
     return lower, upper
 
 
