@@ -61,7 +61,10 @@ def _height_map(obstacle_W, seen_W, table_height, cell):
     if len(obstacle_W):
         cells = np.clip(np.floor((obstacle_W[:, :2] - corner) / cell).astype(int), 0, shape - 1)
         np.maximum.at(heights, tuple(cells.T), obstacle_W[:, 2] - table_height)
-        points, seen_lower, seen_upper = _extents(obstacle_W, cells, shape), *_extents(seen_W, seen_cells, shape)[:2]
+        points = _extents(obstacle_W, cells, shape)
+        # The seen points' extents matter only in columns that hold obstacle points.
+        near = np.isfinite(points[0][..., 0])[tuple(seen_cells.T)]
+        seen_lower, seen_upper = _extents(seen_W[near], seen_cells[near], shape)
         # A side of a column may be cut back to its points only where the camera saw past
         # them (a point of the table or of anything beyond, in the same column): a shadow
         # right behind an obstacle keeps the whole cell.
