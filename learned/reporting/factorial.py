@@ -144,11 +144,14 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
     lines = []
     if not records:
         return "No factorial runs recorded."
-    split_data = {r["data"] for r in records}
-    floor_rows = [f for f in floors if f.get("data") in split_data or not split_data - {None}]
-    heldout_data = {r["heldout"]["data"] for r in records if r.get("heldout")}
-    pairs = len(records[0]["own"])
-    lines.append(f"Scored on {', '.join(sorted(str(d) for d in split_data))} ({pairs} pairs; validation only). "
+    # The floors are those of the split most rows were scored on; a row scored on another
+    # split (MIL's, of robot demos) says so in its label.
+    datas = [r["data"] for r in records]
+    main_data = max(set(datas), key=datas.count)
+    floor_rows = [f for f in floors if f.get("data") == main_data or main_data is None]
+    heldout_data = {r["heldout"]["data"] for r in records if r.get("heldout") and r["data"] == main_data}
+    pairs = len(next(r for r in records if r["data"] == main_data)["own"])
+    lines.append(f"Scored on {main_data} ({pairs} pairs; validation only) unless a row names its split. "
                  "Own demo / swapped demo, % success of the main head (C if the row has one, else F); gap = own - swapped; "
                  "p: McNemar's exact test of own against swapped on the same pairs. The last three columns "
                  "(learned.reporting.diagnostics, on 64 of the pairs): how far the inner step moves the output from "
@@ -169,7 +172,8 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
         low, high = wilson_interval(r["own"].count("1"), len(r["own"]))
         _, _, p = mcnemar_exact(r["own"], r["swapped"])
         shown_input = "RGB + hue" if r["hue_bins"] else "RGB"
-        lines.append(f"| {r['label']} | {r['head']} | {shown_input} | {', '.join(r['designed'] + r.get('switches', [])) or 'none'} | "
+        label = r["label"] if r["data"] == main_data else f"{r['label']} (scored on {r['data']}, {len(r['own'])} pairs)"
+        lines.append(f"| {label} | {r['head']} | {shown_input} | {', '.join(r['designed'] + r.get('switches', [])) or 'none'} | "
                      f"{r['inner_step']:g} | {r['iterations']} | {r['seed']} | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
                      f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} | {_heldout_cell(r.get('heldout'))} | "
                      f"{_diagnostics_cells(r.get('diagnostics'))} |")
