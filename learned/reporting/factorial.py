@@ -220,15 +220,18 @@ def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axis = plt.subplots(figsize=(9, 5.5))
+    figure, axis = plt.subplots(figsize=(10, 6))
+    colours = plt.get_cmap("tab20")
+    datas = [r["data"] for r in records]
+    main_data = max(set(datas), key=datas.count) if datas else None
     for index, r in enumerate(records):
-        colour = f"C{index % 10}"
+        colour = colours(index % 20)
         curve = [(step, 100 * value) for step, value in r.get("curve", []) if value is not None]
         if curve:
             axis.plot(*zip(*curve), color=colour, marker=".", label=f"{r['label']} seed {r['seed']}")
         axis.scatter([r["iterations"]], [rate(r["own"])], color=colour, marker="o", zorder=3)
         axis.scatter([r["iterations"]], [rate(r["swapped"])], color=colour, marker="x", zorder=3)
-    for floor in floors or []:
+    for floor in [f for f in floors or [] if f.get("data") == main_data]:
         axis.axhline(100 * floor["own"][0] / floor["own"][1], color="grey", linestyle="--", linewidth=1)
         axis.annotate(floor["predictor"], (0, 100 * floor["own"][0] / floor["own"][1]), fontsize=7, color="grey")
     axis.set_xlabel("outer iteration")
