@@ -2,7 +2,8 @@
 
     python docs/make_perception_table.py [--record results/perception.jsonl] [--out docs/perception.md]
 
-The record holds one `pick-to-bin --json` document a line (docs/results_schema.md); each row of
+The record holds one `pick-to-bin --json` or `bench/bench_pick_to_bin.py` document a line
+(docs/results_schema.md); each row of
 the table is one document: its scenes, predictor and state, its success, the object's pose error and
 perception's time (median and max over the episodes that perceived), its median planning time
 and its failures. The table replaces what stands between the markers in the page.

@@ -130,7 +130,9 @@ def test_the_perception_table_is_rebuilt_from_its_committed_record(tmp_path):
     assert {(d["settings"]["predictor"], d["settings"]["state"]) for d in documents} >= {
         ("oracle", "perceived"), ("oracle", "privileged")}
     for document in documents:
-        _assert_document(document, "pick-to-bin")
+        # pick-to-bin --json documents, and bench/bench_pick_to_bin.py's (the 100-scene rows).
+        assert document["kind"] in ("pick-to-bin", "bench-pick-to-bin")
+        _assert_document(document, document["kind"])
         perceived = document["settings"]["state"] == "perceived"
         for record in document["records"]:
             assert record["state"] == document["settings"]["state"]
