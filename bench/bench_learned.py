@@ -25,22 +25,9 @@ from json_report import bench_document, emit
 from learned.config import HelpFormatter
 from learned.predictors.interface import Demonstration, GoalQuery
 from learned.predictors.registry import make_goal_predictor
-from learned.methods.base import SupportLabels
 from learned.methods.registry import build_model, method_names
-from learned.data.task_data import MetaBatch
+from learned.data.task_data import random_meta_batch
 from learned.training.train import TrainConfig, meta_loss
-
-
-def random_batch(batch: int, resolution: int, generator: torch.Generator) -> MetaBatch:
-    return MetaBatch(
-        support=torch.rand(batch, 3, 3, resolution, resolution, generator=generator),
-        query=torch.rand(batch, 3, resolution, resolution, generator=generator),
-        place_W=torch.rand(batch, 3, generator=generator) * 0.3 + 0.3,
-        cell_index=torch.randint(0, 64, (batch,), generator=generator),
-        support_labels=SupportLabels(torch.rand(batch, 3, generator=generator) * 0.3 + 0.3,
-                                     torch.randint(0, 64, (batch,), generator=generator)),
-        query_demo=torch.rand(batch, 3, 3, resolution, resolution, generator=generator),
-    )
 
 
 def training_throughput(method: str, resolution: int, batch: int, iterations: int) -> dict:
@@ -49,10 +36,9 @@ def training_throughput(method: str, resolution: int, batch: int, iterations: in
     train = TrainConfig.for_method(method)  # what meta-train trains the method with
     optimizer = torch.optim.Adam(model.parameters(), lr=train.outer_lr)
     inner = train.inner
-    generator = torch.Generator().manual_seed(0)
     times = []
     for step in range(iterations + 1):
-        data = random_batch(batch, resolution, generator)
+        data = random_meta_batch(batch, resolution, seed=step)
         start = time.perf_counter()
         loss = meta_loss(model, data, inner)
         optimizer.zero_grad()

@@ -29,21 +29,15 @@ import torch
 from json_report import bench_document, emit
 
 from learned.config import HelpFormatter
-from learned.data.task_data import MetaBatch
-from learned.methods.base import SupportLabels, outer_loss
+from learned.data.task_data import MetaBatch, random_meta_batch
+from learned.methods.base import outer_loss
 from learned.methods.registry import build_model
 from learned.training.train import TrainConfig, task_losses
 
 
 def random_batch(batch: int, resolution: int, seed: int = 0) -> MetaBatch:
-    generator = torch.Generator().manual_seed(seed)
-    return MetaBatch(
-        support=torch.rand(batch, 3, 3, resolution, resolution, generator=generator),
-        query=torch.rand(batch, 3, resolution, resolution, generator=generator),
-        place_W=torch.rand(batch, 3, generator=generator) * 0.3 + 0.3,
-        cell_index=torch.randint(0, 64, (batch,), generator=generator),
-        support_labels=SupportLabels(torch.full((batch, 3), float("nan")), torch.full((batch,), -1)),
-    )
+    """Random frames, places and cells; no demo labels (a human demo's)."""
+    return random_meta_batch(batch, resolution, seed, query_demo=False, labels=False)
 
 
 def core_gradient(core: str):

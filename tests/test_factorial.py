@@ -10,7 +10,7 @@ from learned.methods.base import SupportLabels
 from learned.methods.registry import build_model, inner_step_size
 from learned.training.maml import InnerLoopConfig, module_params
 from learned.training.train import adapt_to_demo, meta_loss
-from helpers.batches import random_meta_batch
+from learned.data.task_data import random_meta_batch
 from perception.errors import UserError
 
 R = 32

@@ -17,7 +17,7 @@ from learned.training.maml import InnerLoopConfig
 from learned.methods.base import SupportLabels
 from learned.methods.registry import build_model, method_names
 from learned.training.train import PEAK_HEAD, meta_loss
-from helpers.batches import random_meta_batch
+from learned.data.task_data import random_meta_batch
 from stack.cli.make_demos import main as make_demos
 
 R = 32

@@ -5,7 +5,7 @@ import json
 
 import pytest
 import torch
-from helpers.batches import random_meta_batch
+from learned.data.task_data import random_meta_batch
 from safetensors.torch import load_file
 
 from learned.cli.meta_train import train_main

@@ -136,6 +136,29 @@ class MetaBatch:
     query_demo: torch.Tensor | None = None
 
 
+def random_meta_batch(tasks: int, resolution: int, seed: int = 0, query_demo: bool = True,
+                      labels: bool = True) -> MetaBatch:
+    """A meta-batch of random frames for benchmarks and tests: `tasks` tasks of 3-frame support
+    demos and one query each, places on the table, random cells. With `labels`, the demos carry
+    random places and target cells (else none: NaN and -1, as a human demo's are); with
+    `query_demo`, each query also has a demo of its own (TecNets' hinge loss reads it)."""
+    g = torch.Generator().manual_seed(seed)
+    batch = MetaBatch(
+        support=torch.rand(tasks, 3, 3, resolution, resolution, generator=g),
+        query=torch.rand(tasks, 3, resolution, resolution, generator=g),
+        place_W=torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
+        cell_index=torch.randint(0, 64, (tasks,), generator=g),
+    )
+    if labels:
+        batch.support_labels = SupportLabels(torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
+                                             torch.randint(0, 64, (tasks,), generator=g))
+    else:
+        batch.support_labels = SupportLabels(torch.full((tasks, 3), float("nan")), torch.full((tasks,), -1))
+    if query_demo:
+        batch.query_demo = torch.rand(tasks, 3, 3, resolution, resolution, generator=g)
+    return batch
+
+
 def sample_meta_batch(data: TaskData, rng: np.random.Generator, batch: int, domain: str, device) -> MetaBatch:
     pairs = draw_pairs(data.scenes_by_task(domain), data.has_demo[domain], rng, batch)
     return batch_from_pairs(data, pairs, domain, device)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from learned.config import HelpFormatter
 from learned.data.dataset import open_dataset
-from learned.cli.messages import one_line
+from learned.cli.messages import run_command
 from perception.errors import UserError
 
 
@@ -50,7 +50,9 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    try:
+    from stack.benchmark.generate import WorkerDied
+
+    def body() -> int:
         if args.inspect:
             return inspect(args, argv)
         if args.merge:
@@ -58,19 +60,10 @@ def main(argv=None) -> int:
         if not args.split or not args.out:
             raise UserError("--split and --out are required (or --inspect FILE.h5)")
         return generate(args)
-    except UserError as error:
-        print(f"make-demos: error: {one_line(error)}", file=sys.stderr)
-        return 2
-    except OSError as error:
-        print(f"make-demos: error: {one_line(error)}", file=sys.stderr)
-        return 1
-    except RuntimeError as error:
-        from stack.benchmark.generate import WorkerDied
 
-        if not isinstance(error, WorkerDied):
-            raise
-        print(f"make-demos: error: {error}", file=sys.stderr)
-        return 1
+    try:
+        # A worker that died is a fault of the machine (exit 1), like a disk that refuses.
+        return run_command("make-demos", body, faults=(OSError, WorkerDied))
     except KeyboardInterrupt:
         print("make-demos: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
