@@ -143,3 +143,20 @@ def test_the_perception_table_is_rebuilt_from_its_committed_record(tmp_path):
     subprocess.run([sys.executable, str(ROOT / "docs/make_perception_table.py"), "--out", str(page)], check=True,
                    capture_output=True)
     assert page.read_text() == committed
+
+
+def test_the_schema_2_closed_loop_table_is_rebuilt_from_its_record(tmp_path):
+    """docs/results.md's second closed-loop table (`closed-loop-table --section schema-2`)."""
+    from stack.cli.closed_loop_table import main as closed_loop_table
+    from stack.reporting.closed_loop_table import markers
+
+    record = ROOT / "results/closed_loop_schema2.jsonl"
+    for document in read_documents(record):
+        _assert_document(document, "pick-to-bin")
+        assert document["settings"]["state"] == "perceived"
+    page, png = tmp_path / "results.md", tmp_path / "closed_loop.png"
+    begin, end = markers("schema-2")
+    page.write_text(f"# Results\n\n{begin}\n{end}\n")
+    assert closed_loop_table([str(record), "--section", "schema-2", "--markdown", str(page), "--png", str(png)]) == 0
+    generated, committed = page.read_text(), (ROOT / "docs/results.md").read_text()
+    assert generated[generated.index(begin):generated.index(end)] == committed[committed.index(begin):committed.index(end)]
