@@ -302,5 +302,7 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
 
 def _cell_name(record: dict) -> str:
     shown_input = "RGB + hue" if record["hue_bins"] else "RGB"
-    parts = [record["method"], record["head"], shown_input] + record.get("switches", []) + [f"step {record['inner_step']:g}"]
+    designed = [f"designed: {', '.join(record['designed'])}"] if record.get("designed") else []
+    parts = ([record["method"], record["head"], shown_input] + designed + record.get("switches", [])
+             + [f"step {record['inner_step']:g}"])
     return ", ".join(parts)
