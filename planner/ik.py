@@ -50,17 +50,23 @@ def solve_ik(
     if not np.all(np.isfinite(X_WG_desired.GetAsMatrix4())):
         return None, PlanFailure("invalid_goal", "target pose is not finite")
     p_WG = X_WG_desired.translation()
+    free_space_first = check_collision and options.free_space_first
+    reachable = False  # an unconstrained solution exists from some seed (free space first)
     for q in seeds:
-        if check_collision and options.free_space_first:
+        if free_space_first:
             free = _solve_from_seed(world, X_WG_desired, q, options, free_yaw, False)
-            if free is not None and world.clearance(free, options.influence_distance) >= options.min_distance:
-                return free, None
+            if free is not None:
+                reachable = True
+                if world.clearance(free, options.influence_distance) >= options.min_distance:
+                    return free, None
         solution = _solve_from_seed(world, X_WG_desired, q, options, free_yaw, check_collision)
         if solution is not None:
             return solution, None
-    if check_collision and any(
+    # Why it failed: in collision if the target is reachable without the distance constraint
+    # (known already when the free-space solves ran).
+    if check_collision and (reachable if free_space_first else any(
         _solve_from_seed(world, X_WG_desired, q, options, free_yaw, False) is not None for q in seeds
-    ):
+    )):
         return None, PlanFailure("in_collision", f"no collision-free IK solution for target {np.round(p_WG, 3)}")
     return None, PlanFailure("unreachable", f"no IK solution for target {np.round(p_WG, 3)}")
 

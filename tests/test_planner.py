@@ -26,10 +26,7 @@ def _request(scenario, goal_W=None):
 
 
 def _min_distance(world, q):
-    world.plant.SetPositions(world.plant_context, q)
-    query = world.plant.get_geometry_query_input_port().Eval(world.plant_context)
-    pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.05)
-    return min((p.distance for p in pairs), default=0.05)
+    return world.clearance(q, 0.05)
 
 
 @pytest.fixture(scope="module")
@@ -159,10 +156,11 @@ def test_a_free_space_solution_is_kept_only_when_it_is_clear(scenario_seed0, app
     for t in sample_times(segment, SegmentOptions().free_space_check_step):
         assert _min_distance(approach_world, segment.value(t).ravel()) >= 0.01 - 1e-6
 
+    clearance = type(approach_world).clearance
     monkeypatch.setattr(type(approach_world), "clearance", lambda self, q, influence: 0.0)
     monkeypatch.setattr(trajopt, "check_trajectory_collision_free",
                         lambda *args: PlanFailure("in_collision", "forced"))
     constrained, failure = solve_ik(approach_world, X_WG, home)
-    assert failure is None and _min_distance(approach_world, constrained) >= 0.01 - 1e-4
+    assert failure is None and clearance(approach_world, constrained, 0.05) >= 0.01 - 1e-4
     segment, failure = optimize_segment(approach_world, home, constrained, limits)
     assert failure is None and segment is not None
