@@ -108,14 +108,14 @@ def main(argv=None) -> int:
 
             floors = read_records(args.floors)
         table = factorial.factorial_markdown(everything, floors)
+        final_table = factorial.final_markdown(everything, floors)
         if args.table:
             print(table)
-            print(factorial.final_markdown(everything, floors))
+            print(final_table)
         if args.markdown:
             from learned.reporting.markdown import write_between_markers
 
             write_between_markers(args.markdown, f"{MARKERS[0]}\n{table}\n{MARKERS[1]}", *MARKERS)
-            final_table = factorial.final_markdown(everything, floors)
             write_between_markers(args.markdown, f"{FINAL_MARKERS[0]}\n{final_table}\n{FINAL_MARKERS[1]}", *FINAL_MARKERS)
         if args.png:
             factorial.plot_curves(everything, args.png, floors)

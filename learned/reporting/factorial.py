@@ -18,6 +18,8 @@ from pathlib import Path
 from learned.reporting.intervals import wilson_interval
 from perception.errors import UserError
 
+# The floors that read no demo (the nothing-learned battery's others read it).
+DEMO_FREE = ("constant", "bin-centroid", "random", "random-cell")
 # What MLMA-DAML++'s prototype variant switches on that no other method has.
 DESIGNED_PARTS = {"mlma-daml++": ("hue histogram", "object-hue prior", "prototype step", "corrector", "denoiser"),
                   "mlma-daml++c": ("hue histogram", "object-hue prior", "prototype step", "corrector", "denoiser"),
@@ -137,6 +139,12 @@ def _diagnostics_cells(diagnostics: dict | None) -> str:
             + (f"{100 * same:.0f}%" if same is not None else ""))
 
 
+def _main_data(records: list[dict]) -> str | None:
+    """The split file most records were scored on (None for no records)."""
+    datas = [r["data"] for r in records]
+    return max(set(datas), key=datas.count) if datas else None
+
+
 def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
     """The floors (own / swapped on the split the runs were scored on), then one line per
     run: own demo, swapped demo, their gap and McNemar's p of own against swapped, then each
@@ -146,8 +154,7 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
         return "No factorial runs recorded."
     # The floors are those of the split most rows were scored on; a row scored on another
     # split (MIL's, of robot demos) says so in its label.
-    datas = [r["data"] for r in records]
-    main_data = max(set(datas), key=datas.count)
+    main_data = _main_data(records)
     floor_rows = [f for f in floors if f.get("data") == main_data or main_data is None]
     heldout_data = {r["heldout"]["data"] for r in records if r.get("heldout") and r["data"] == main_data}
     pairs = len(next(r for r in records if r["data"] == main_data)["own"])
@@ -187,7 +194,7 @@ def paired_tests(records: list[dict], floors: list[dict]) -> list[str]:
     and the best demo reader among the floors that carry per-pair outcomes, on the same pairs."""
     with_bits = [f for f in floors if f.get("own_bits")]
     references = []
-    free = [f for f in with_bits if f["predictor"] in ("constant", "bin-centroid", "random", "random-cell")]
+    free = [f for f in with_bits if f["predictor"] in DEMO_FREE]
     readers = [f for f in with_bits if f["predictor"] in ("color-match", "hue-histogram", "shape-pattern")]
     for group in (free, readers):
         if group:
@@ -222,8 +229,7 @@ def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = Non
 
     figure, axis = plt.subplots(figsize=(10, 6))
     colours = plt.get_cmap("tab20")
-    datas = [r["data"] for r in records]
-    main_data = max(set(datas), key=datas.count) if datas else None
+    main_data = _main_data(records)
     for index, r in enumerate(records):
         colour = colours(index % 20)
         curve = [(step, 100 * value) for step, value in r.get("curve", []) if value is not None]
@@ -250,7 +256,6 @@ def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = Non
 # success beats the best demo-free floor by this many points and its own-minus-swapped gap is
 # at least as large.
 READS_DEMO_MARGIN = 15.0
-DEMO_FREE = ("constant", "bin-centroid", "random", "random-cell")
 
 
 def cell_of(record: dict) -> tuple:
