@@ -36,19 +36,14 @@ class ObstacleBox:
 
 def height_map(
     obstacle_W: np.ndarray, seen_W: np.ndarray, table_height: float, cell: float = CELL,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Heights above the table (rows along x, columns along y) and the grid's corner (x, y).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Heights above the table (rows along x, columns along y), the grid's corner (x, y), and
+    per column the x-y extent of its obstacle points that a box may be cut back to (lower x,
+    lower y, upper x, upper y; NaN on a side the camera did not see past, or with no points).
 
     obstacle_W: the obstacles' points; seen_W: every point the camera returned (table included),
     which marks the columns it sees.
     """
-    heights, corner, _ = _height_map(obstacle_W, seen_W, table_height, cell)
-    return heights, corner
-
-
-def _height_map(obstacle_W, seen_W, table_height, cell):
-    """height_map, and per column the x-y extent of its obstacle points (lower x, lower y,
-    upper x, upper y; NaN where it holds none)."""
     if len(seen_W) == 0:
         return np.zeros((0, 0)), np.zeros(2), np.zeros((0, 0, 4))
     corner = np.floor(seen_W[:, :2].min(axis=0) / cell) * cell
@@ -156,5 +151,5 @@ def _cut_to_points(extent: list, i0: int, i1: int, j0: int, j1: int, lower: np.n
 
 def obstacle_boxes(obstacle_W: np.ndarray, seen_W: np.ndarray, table_height: float,
                    cell: float = CELL) -> list[ObstacleBox]:
-    heights, corner, extent = _height_map(obstacle_W, seen_W, table_height, cell)
+    heights, corner, extent = height_map(obstacle_W, seen_W, table_height, cell)
     return boxes_from_height_map(heights, corner, table_height, cell, extent)
