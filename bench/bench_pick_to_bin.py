@@ -24,7 +24,7 @@ from learned.config import HelpFormatter
 from learned.predictors.registry import make_goal_predictor
 from stack.reporting.episodes import episode_metrics, episode_summary
 from stack.sim.episode import STATES, run_episode
-from stack.benchmark.scenario_sampler import sample_scenario, with_distinct_pick
+from stack.benchmark.scenario_sampler import episode_scenario
 
 
 def main() -> None:
@@ -40,8 +40,8 @@ def main() -> None:
     results = []
     start = time.perf_counter()
     for seed in tqdm(range(args.seed, args.seed + args.episodes), desc="episodes", file=sys.stderr):
-        # As pick-to-bin lays out an episode: no distractor looks like the object to pick.
-        results.append(run_episode(with_distinct_pick(sample_scenario(seed), False), predictor, state=args.state))
+        scenario = episode_scenario(seed, resolution=getattr(predictor, "resolution", None))
+        results.append(run_episode(scenario, predictor, state=args.state))
     planning = sorted(r.planning_time_s for r in results if r.planning_time_s > 0)
     settings = {
         "predictor": args.predictor,

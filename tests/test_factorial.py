@@ -130,3 +130,16 @@ def test_daml_s_demo_recognition_trains_the_trunk_but_stays_out_of_the_inner_los
     assert model.recognition.weight.grad is None
     plain = build_model("daml", resolution=R, channels=8)
     assert not hasattr(plain, "recognition") and plain.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(5))) == 0
+
+
+def test_mlma_daml_s_fcl_temperature_sharpens_its_softmax_and_keeps_the_weights():
+    torch.manual_seed(0)
+    plain = build_model("mlma-daml", resolution=R, channels=8, colour_corrected_demos=False)
+    sharp = build_model("mlma-daml", resolution=R, channels=8, colour_corrected_demos=False, fcl_temperature=10.0)
+    sharp.load_state_dict(plain.state_dict())  # the same parameters: the factor is no weight
+    query = _batch().query[:2]
+    with torch.no_grad():
+        assert not torch.allclose(plain.predict(query)["position"], sharp.predict(query)["position"])
+    assert build_model("mlma-daml", resolution=R, channels=8, fcl_temperature=1.0).config.fcl_temperature == 1.0
+    with pytest.raises(UserError, match="fcl_temperature must be positive"):
+        build_model("mlma-daml", resolution=R, fcl_temperature=0.0)

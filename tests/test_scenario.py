@@ -107,17 +107,19 @@ def test_the_object_to_pick_is_described_by_appearance_with_the_objects_own_as_d
 
 
 def test_an_episode_scene_holds_no_twin_of_the_object_to_pick():
-    """pick-to-bin's scenes (with_distinct_pick): no distractor's colour is within
-    TWIN_CHROMATICITY of the held object's; only such distractors' colours change."""
+    """pick-to-bin's scenes (episode_scenario): no distractor's colour is within
+    TWIN_CHROMATICITY of the held object's, a distance past what perception's colour match
+    accepts; only such distractors' colours change."""
     import dataclasses
 
-    from perception.objects import chromaticity
-    from stack.benchmark.scenario_sampler import TWIN_CHROMATICITY, with_distinct_pick
+    from perception.objects import AMBIGUITY_MARGIN, COLOUR_TOLERANCE, chromaticity
+    from stack.benchmark.scenario_sampler import TWIN_CHROMATICITY, episode_scenario
 
+    assert TWIN_CHROMATICITY > COLOUR_TOLERANCE + AMBIGUITY_MARGIN
     changed = 0
     for seed in range(1000, 1100):
         laid_out = sample_scenario(seed)
-        episode = with_distinct_pick(laid_out, held_out=False)
+        episode = episode_scenario(seed)
         target = chromaticity(episode.object.rgba[:3])
         for before, after in zip(laid_out.distractors, episode.distractors):
             assert np.linalg.norm(chromaticity(after.rgba[:3]) - target) >= TWIN_CHROMATICITY
@@ -125,3 +127,6 @@ def test_an_episode_scene_holds_no_twin_of_the_object_to_pick():
             changed += after.rgba != before.rgba
         assert dataclasses.replace(episode, distractors=laid_out.distractors) == laid_out
     assert changed > 0  # seeds 1013, 1074 and 1094 hold twins
+    full, small = episode_scenario(1013), episode_scenario(1013, resolution=64)
+    assert (small.camera.width, small.camera.height) == (64, 64)
+    assert dataclasses.replace(small, camera=full.camera) == full

@@ -88,6 +88,13 @@ class MlmaConfig(MethodConfig):
     # undoes an estimated RGB cast and leaves a demo it finds uncast exactly as it is. It is
     # trained on its own, so a trained model takes it without retraining.
     colour_corrected_demos: bool = True
+    # The FCL head's spatial softmax reads its attention logits times this factor (1: as
+    # published). Its input channels are comparisons in [0, 1]-like ranges, so a softmax over
+    # the R/4 x R/4 cells starts nearly uniform and its expected position at the map's centre;
+    # Adam moves each 1 x 1 weight by about the learning rate a step, so sharpening it from
+    # there takes thousands of steps. A factor > 1 starts it sharper (Levine et al. 2016 learn
+    # such a temperature; here it is fixed, so checkpoints keep their weights).
+    fcl_temperature: float = 1.0
 
     @property
     def fixed_kernel(self) -> bool:
@@ -106,6 +113,8 @@ class MlmaConfig(MethodConfig):
         super().__post_init__()
         if self.method not in MLMA_METHODS:
             raise UserError(f"unknown MLMA method '{self.method}'")
+        if not self.fcl_temperature > 0.0:
+            raise UserError(f"fcl_temperature must be positive, got {self.fcl_temperature}")
 
 
 class MlmaDaml(MetaModel):
@@ -194,7 +203,7 @@ class MlmaDaml(MetaModel):
         fused = sum(self.alphas[k] * f for k, f in enumerate(self.adapted_features(query)))
         outputs = {}
         if self.config.use_fcl:
-            keypoints = spatial_soft_argmax(self.fcl_attention(fused))
+            keypoints = spatial_soft_argmax(self.config.fcl_temperature * self.fcl_attention(fused))
             outputs["position"] = position_from_features(self.fcl, keypoints)
         if self.config.use_cl:
             m = self.config.grid_size

@@ -40,6 +40,8 @@ def switches_of(model: dict) -> list[str]:
         switches.append(f"bias transformation {model['bias_transformation']}")
     if model.get("demo_recognition"):
         switches.append("demo recognition (auxiliary)")
+    if model.get("fcl_temperature", 1.0) != 1.0:
+        switches.append(f"FCL softmax temperature {model['fcl_temperature']:g}")
     return switches
 
 

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from perception.camera_model import points_in_view
+from perception.objects import AMBIGUITY_MARGIN, COLOUR_TOLERANCE, chromaticity
 from stack.sim.camera import camera_intrinsics, camera_pose
 from stack.sim.scenario import (
     BinSpec,
@@ -128,9 +129,11 @@ def sample_distractor_shape(rng: np.random.Generator, sides: tuple[float, float]
 
 # A distractor whose colour is this close to the held object's (chromaticity, rgb / sum, the
 # measure perception.objects matches colours by) is a twin the operator's "the cyan cylinder"
-# cannot tell apart: perception's tolerance (0.06) and ambiguity margin (0.015), with room for
-# the rendered colour to drift from the specified one.
-TWIN_CHROMATICITY = 0.1
+# cannot tell apart: perception's colour tolerance and ambiguity margin, with room for the
+# rendered colour to drift from the specified one (shading and the sensor's noise): the margin
+# below.
+RENDERED_CHROMATICITY_DRIFT = 0.025
+TWIN_CHROMATICITY = COLOUR_TOLERANCE + AMBIGUITY_MARGIN + RENDERED_CHROMATICITY_DRIFT
 
 
 def with_distinct_pick(scenario: Scenario, held_out: bool) -> Scenario:
@@ -139,8 +142,6 @@ def with_distinct_pick(scenario: Scenario, held_out: bool) -> Scenario:
     pick-to-bin asks for). A recoloured distractor draws from its own generator, seeded by the
     scene's seed and its index, so no other part of the scene changes; the demo datasets keep
     their scenes as `sample_scenario` lays them out."""
-    from perception.objects import chromaticity
-
     target = chromaticity(scenario.object.rgba[:3])
 
     def twin(rgba) -> bool:
@@ -160,6 +161,23 @@ def with_distinct_pick(scenario: Scenario, held_out: bool) -> Scenario:
             distractor = dataclasses.replace(distractor, rgba=rgba)
         distractors.append(distractor)
     return dataclasses.replace(scenario, distractors=distractors)
+
+
+def episode_scenario(seed: int, task: Appearance | None = None, held_out: bool = False,
+                     resolution: int | None = None) -> Scenario:
+    """The scene of one pick-to-bin episode: `sample_scenario`'s scene for the seed, laid out for
+    the default robot camera (so a seed is the same scene whatever the goal predictor reads),
+    with no distractor that looks like the object to pick (`with_distinct_pick`). With
+    `resolution`, the camera renders square images of that size (a learned predictor's input)."""
+    scenario = with_distinct_pick(sample_scenario(seed, task=task, camera=CameraSpec(), held_out=held_out), held_out)
+    return with_camera_resolution(scenario, resolution)
+
+
+def with_camera_resolution(scenario: Scenario, resolution: int | None) -> Scenario:
+    """The scenario with its robot camera rendering resolution x resolution (None: unchanged)."""
+    if resolution is None:
+        return scenario
+    return dataclasses.replace(scenario, camera=dataclasses.replace(scenario.camera, width=resolution, height=resolution))
 
 
 def sample_object_shape(rng: np.random.Generator) -> tuple[str, list[float]]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import signal
 import sys
 import threading
@@ -21,8 +20,8 @@ from stack.benchmark.demo_source import demonstration_for, demonstration_from_fi
 from stack.reporting.shown_frames import shown_frames_path
 from stack.sim.episode import STATES, EpisodeResult, run_episode
 from stack.sim.meshcat_view import LAYERS, set_layer_visible
-from stack.sim.scenario import CameraSpec, Scenario, load_scenario
-from stack.benchmark.scenario_sampler import SamplingError, sample_scenario, with_distinct_pick
+from stack.sim.scenario import Scenario, load_scenario
+from stack.benchmark.scenario_sampler import SamplingError, episode_scenario, with_camera_resolution
 from stack.sim.station import DEFAULT_TIME_STEP
 from learned.cli.messages import one_line
 from perception.errors import UserError
@@ -85,23 +84,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     return build_parser().parse_args(argv)
 
 
-def camera_for(predictor: GoalPredictor, camera: CameraSpec) -> CameraSpec:
-    """The robot camera, rendering at the learned predictor's input size when it has one."""
-    resolution = getattr(predictor, "resolution", None)
-    if resolution is None:
-        return camera
-    return dataclasses.replace(camera, width=resolution, height=resolution)
-
-
 def scenario_for(args, predictor: GoalPredictor, fixed: Scenario | None, seed: int, task=None) -> Scenario:
+    """The episode's scene (`episode_scenario`, or the --scenario file's), rendered at the
+    learned predictor's input size when it has one."""
+    resolution = getattr(predictor, "resolution", None)
     if fixed is not None:
-        return dataclasses.replace(fixed, camera=camera_for(predictor, fixed.camera))
-    # The scene is laid out for the default robot camera, whatever the predictor reads, so a
-    # seed is the same scene for every predictor; only the rendering size follows the predictor.
-    held_out = args.appearances == "held-out"
-    # The object to pick is named by its look; no distractor may share it.
-    scenario = with_distinct_pick(sample_scenario(seed, task=task, camera=CameraSpec(), held_out=held_out), held_out)
-    return dataclasses.replace(scenario, camera=camera_for(predictor, scenario.camera))
+        return with_camera_resolution(fixed, resolution)
+    return episode_scenario(seed, task=task, held_out=args.appearances == "held-out", resolution=resolution)
 
 
 def html_path_for(base: Path, seed: int, episodes: int) -> Path:
