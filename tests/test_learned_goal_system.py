@@ -46,7 +46,10 @@ def test_the_shipped_checkpoint_loads_by_default_and_predicts_on_its_input_size(
     assert predictor.model.config.method == method
     size = predictor.resolution
     rng = np.random.default_rng(0)
-    demo = Demonstration(rng.integers(0, 255, (3, size, size, 3), dtype=np.uint8), "human")
+    # MIL adapts by cloning a robot demo's actions; the others read a human video.
+    domain = "robot" if predictor.model.needs_demo_actions else "human"
+    demo = Demonstration(rng.integers(0, 255, (3, size, size, 3), dtype=np.uint8), domain,
+                         place_W=np.array([0.4, 0.0, 0.14]) if domain == "robot" else None)
     K = np.array([[size, 0, size / 2], [0, size, size / 2], [0, 0, 1.0]])
     X_WC = np.eye(4)
     X_WC[:3, :3] = np.diag([1.0, -1.0, -1.0])
@@ -54,7 +57,11 @@ def test_the_shipped_checkpoint_loads_by_default_and_predicts_on_its_input_size(
     query = GoalQuery(rng.integers(0, 255, (size, size, 3), dtype=np.uint8), np.zeros((size, size), np.float32),
                       K, X_WC, demonstration=demo)
     prediction = predictor.predict(query)
-    assert prediction.head == "C" and np.all(np.isfinite(prediction.position_W)) and prediction.heatmap.shape == (8, 8)
+    assert np.all(np.isfinite(prediction.position_W))
+    if "C" in predictor.model.output_heads:
+        assert prediction.head == "C" and prediction.heatmap.shape == (8, 8)
+    else:
+        assert prediction.head == "F" and prediction.heatmap is None
     small = GoalQuery(np.zeros((size // 2, size // 2, 3), np.uint8), np.zeros((size // 2, size // 2), np.float32),
                       K, X_WC, demonstration=demo)
     with pytest.raises(ValueError, match=f"must be {size} x {size}"):
@@ -65,7 +72,7 @@ def test_a_checkpoint_of_another_method_is_refused(tiny_run):
     with pytest.raises(CheckpointError, match="not 'daml'"):
         make_goal_predictor("daml", checkpoint=tiny_run)
     with pytest.raises(ValueError, match="ships no checkpoint"):
-        make_goal_predictor("mil")
+        make_goal_predictor("daml-linear")
 
 
 def test_a_stored_demo_sets_the_task_and_bad_specs_are_one_line(tiny_run, tmp_path, capsys):

@@ -3,7 +3,8 @@ predict the place target on query images with the F (regression) or C (grid) hea
 the C head at its heatmap's peak centroid instead of Eq. 11's argmax cell centre.
 
 Every method of `meta-train --list-methods` is a goal predictor of the same name
-(`predictor_class`). mlma-daml++ loads the shipped checkpoint when none is named; the others
+(`predictor_class`). The methods of SHIPPED load their shipped checkpoint
+(`learned/checkpoints/<name>/`, with its `evaluation.json`) when none is named; the others
 need `checkpoint=RUN_DIR` from `meta-train`.
 """
 
@@ -27,7 +28,8 @@ from perception.calibration import CameraCalibration
 from perception.errors import UserError
 
 SHIPPED = {"mlma-daml++": SHIPPED_CHECKPOINTS / "mlma_daml_pp", "tar-mil": SHIPPED_CHECKPOINTS / "tar_mil",
-           "daml": SHIPPED_CHECKPOINTS / "daml"}
+           "daml": SHIPPED_CHECKPOINTS / "daml",
+           "mlma-daml++-faithful": SHIPPED_CHECKPOINTS / "mlma_daml_pp_faithful"}
 
 
 class MetaPredictor(GoalPredictor):

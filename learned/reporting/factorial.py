@@ -311,5 +311,5 @@ def _cell_name(record: dict) -> str:
     shown_input = "RGB + hue" if record["hue_bins"] else "RGB"
     designed = [f"designed: {', '.join(record['designed'])}"] if record.get("designed") else []
     parts = ([record["method"], record["head"], shown_input] + designed + record.get("switches", [])
-             + [f"step {record['inner_step']:g}"])
+             + [f"step {record['inner_step']:g}", f"{record['iterations']} iterations"])
     return ", ".join(parts)
