@@ -2,7 +2,9 @@
 # factorial's config (configs/factorial.yaml) with the DAML cell chosen on the held-out-hue
 # validation split (make-demos --split test1 --seed 1): the CL head on RGB + a 16-bin hue
 # histogram, inner step 0.005, and the demo's target cell as an auxiliary task of the trunk
-# (demo_recognition). The final weights are shipped.
+# (demo_recognition), trained 3000 iterations (twice the factorial's 1500: validation success
+# was still rising at 1500; this length was chosen after the 1500-iteration cell's test1
+# scores had been seen, docs/results.md says so). The final weights are shipped.
 #
 #   meta-train --config configs/daml.yaml --out runs/daml
 method: daml
@@ -12,7 +14,7 @@ model:
   hue_bins: 16
   demo_recognition: true
 train:
-  iterations: 1500
+  iterations: 3000
   batch: 8
   outer_lr: 1.0e-3
   seed: 0
