@@ -1,4 +1,4 @@
-"""Tables I-III rebuilt from the committed run records match docs/results.md, and the PNG is
+"""Tables I-III rebuilt from the committed run records match docs/results_schema1.md, and the PNG is
 written."""
 
 import json
@@ -23,7 +23,7 @@ def test_tables_regenerated_from_the_records_match_the_results_page(tmp_path):
     assert png.stat().st_size > 10_000
     generated = page.read_text()
     assert "kept text" in generated
-    committed = (ROOT / "docs/results.md").read_text()
+    committed = (ROOT / "docs/results_schema1.md").read_text()
     for cell in ("| mlma-daml++ | 3 | 0.5 | C | 96.5 ± 0.3% (3 seeds) |",
                  "| mlma-daml | 3 | 0.5 | F | 59.0 ± 3.0% (3 seeds) |",
                  "| daml | - | - | F | 3.5 ± 0.3% (3 seeds) |"):
@@ -54,3 +54,27 @@ def test_a_runs_directory_round_trips_through_a_record_file(tmp_path):
     assert len(read_records(tmp_path / "x.jsonl")) == 2
     write_records(read_records(tmp_path / "x.jsonl"), tmp_path / "y.jsonl")
     assert (tmp_path / "y.jsonl").read_text() == (tmp_path / "x.jsonl").read_text()
+
+
+def test_swapped_demo_scores_and_schema_2_floors_join_the_tables(tmp_path):
+    from learned.reporting.meta_tables import rows_from_records, table_markdown
+    from learned.reporting.table_references import FLOORS
+
+    runs = tmp_path / "runs"
+    record = json.loads((ROOT / "results/tables_128px.jsonl").read_text().splitlines()[0])
+    directory = runs / record["label"] / "seed0"
+    directory.mkdir(parents=True)
+    config = {"method": record["method"], "model": {**record["model"], "resolution": 64}, "heads": record["heads"],
+              "train": record["train"], "data": record["data"], "val": record["val"]}
+    (directory / "config.json").write_text(json.dumps(config))
+    (directory / "schema_version").write_text("2\n")
+    evaluation = {**record["eval"]["test1"], "split": "test1", "method": record["method"]}
+    (directory / "eval_test1.json").write_text(json.dumps({**evaluation, "success": {"F": 0.5}}))
+    (directory / "eval_test1_swapped.json").write_text(json.dumps({**evaluation, "success": {"F": 0.2}}))
+    records = run_records(runs)
+    assert records[0]["schema_version"] == 2 and records[0]["eval"]["test1"]["swapped_success"] == {"F": 0.2}
+    table = table_markdown(rows_from_records(records), runs)
+    assert "| own demo | another task's demo | gap |" in table
+    assert "| daml | - | - | F | 50.0% (1 seed) | 20.0% (1 seed) | +30.0 |" in table
+    random_bin = next(f for f in FLOORS[(64, 2)] if f["name"] == "random bin")
+    assert f"| random bin (nothing learned) | - | - | - | {random_bin['values']['test1']:.1f}% |" in table

@@ -4,8 +4,10 @@ A run record is one JSON object per run (one row label and seed): the method, it
 config, a summary of its training config, the seed, the step its weights are from, and its
 evaluations per split (`success` per head). `run_records` reads them from a runs directory
 (RUNS/<row>/seed<k>/{config.json,training_state.json,eval_<split>.json}, written by
-`table-runs`); `write_records` / `read_records` keep them as a JSON-lines file (one line per
-run), so the tables can be rebuilt without the runs.
+`table-runs`, and eval_<split>_swapped.json where the run was also scored with another task's
+demo, `meta-eval --swap-demos`); `write_records` / `read_records` keep them as a JSON-lines
+file (one line per run), so the tables can be rebuilt without the runs. A record of a schema-2
+split says so (`schema_version`: 2; absent, schema 1), so the picture draws that schema's floors.
 """
 
 from __future__ import annotations
@@ -64,15 +66,28 @@ def run_records(runs: Path) -> list[dict]:
             evaluation = checkpoint_evaluation(json.loads(path.read_text()))
             evaluations[split] = {key: evaluation.get(key) for key in ("checkpoint", "data", "domain", "pairs", "stride")}
             evaluations[split]["success"] = evaluation["success"]
+            swapped = directory / f"eval_{split}_swapped.json"
+            if swapped.is_file():
+                evaluations[split]["swapped_success"] = checkpoint_evaluation(json.loads(swapped.read_text()))["success"]
         record = {"version": RECORD_VERSION, "label": directory.parent.name, "seed": int(directory.name.removeprefix("seed")),
                   "method": config["method"], "model": config["model"], "heads": config.get("heads"),
                   "train": {field: config["train"][field] for field in TRAIN_FIELDS if field in config["train"]},
                   "data": config.get("data"), "val": config.get("val"), "step": step, "eval": evaluations}
+        schema = _schema_of(directory)
+        if schema != 1:
+            record["schema_version"] = schema
         seconds = _training_seconds(directory.parent / f"{directory.name}.log")
         if seconds is not None:
             record["training_seconds"] = seconds
         records.append(record)
     return _sorted(records)
+
+
+def _schema_of(directory: Path) -> int:
+    """The dataset schema a run was scored on: RUN/schema_version (a one-line file) where the
+    runs directory names it, else 1."""
+    path = directory / "schema_version"
+    return int(path.read_text().strip()) if path.is_file() else 1
 
 
 def _sorted(records: list[dict]) -> list[dict]:
@@ -116,16 +131,20 @@ def weights_read(evaluation: dict) -> str:
 
 
 def rows_from_records(records: list[dict]) -> dict[str, dict]:
-    """label -> {"method", "model", "train", "seeds", "splits": split -> head -> [rates], "read_at"}."""
+    """label -> {"method", "model", "train", "seeds", "splits": split -> head -> [rates], "swapped": the
+    same with another task's demo (where scored), "read_at", "schema_version"}."""
     rows: dict[str, dict] = {}
     for record in _sorted(records):
         row = rows.setdefault(record["label"], {"method": record["method"], "model": record["model"], "train": record["train"],
-                                                "seeds": [], "splits": {}, "read_at": set()})
+                                                "seeds": [], "splits": {}, "swapped": {}, "read_at": set(),
+                                                "schema_version": record.get("schema_version", 1)})
         row["seeds"].append(record["seed"])
         for split, evaluation in record["eval"].items():
             row["read_at"].add(weights_read(evaluation))
             for head, rate in evaluation["success"].items():
                 row["splits"].setdefault(split, {}).setdefault(head, []).append(rate)
+            for head, rate in evaluation.get("swapped_success", {}).items():
+                row["swapped"].setdefault(split, {}).setdefault(head, []).append(rate)
     return rows
 
 
@@ -161,14 +180,31 @@ def table_markdown(rows: dict[str, dict], source: Path, command: str | None = No
              "target bin centre, mean ± std over the seeds recorded (population std, ddof 0); each head of a method is",
              "its own row. MIL has no test1/test2 entry: its inner loss clones a demo's actions, which human videos do",
              "not have.", ""]
+    swapped = any(row["swapped"] for row in rows.values())
+    floors = floors_of(rows)
     for split, title in TABLES:
-        lines += [f"### {title}", "", "| method | n | d | head | success |", "|---|---|---|---|---|"]
+        if swapped:
+            lines += [f"### {title}", "", "| method | n | d | head | own demo | another task's demo | gap |",
+                      "|---|---|---|---|---|---|---|"]
+            for floor in floors:
+                if split in floor["values"]:
+                    other = floor.get("swapped", {}).get(split)
+                    shown = "-" if other is None else f"{other:.1f}%"
+                    gap = "-" if other is None else f"{floor['values'][split] - other:+.1f}"
+                    lines.append(f"| {floor['name']} (nothing learned) | - | - | - | {floor['values'][split]:.1f}% | {shown} | {gap} |")
+        else:
+            lines += [f"### {title}", "", "| method | n | d | head | success |", "|---|---|---|---|---|"]
         for label, row in rows.items():
             n = row["model"].get("num_heads", "-")
             d = row["model"].get("decay", "-")
             name = row["method"] + "".join(f" ({field}={value})" for field, value in row_options(row).items())
             for head, rates in sorted(row["splits"].get(split, {}).items()):
-                lines.append(f"| {name} | {n} | {d} | {head} | {cell(rates)} |")
+                if not swapped:
+                    lines.append(f"| {name} | {n} | {d} | {head} | {cell(rates)} |")
+                    continue
+                other = row["swapped"].get(split, {}).get(head)
+                gap = "-" if not other else f"{100 * (np.mean(rates) - np.mean(other)):+.1f}"
+                lines.append(f"| {name} | {n} | {d} | {head} | {cell(rates)} | {cell(other)} | {gap} |")
         lines.append("")
     lines += ["Runs (label: method, seeds, iterations x batch, inner step size, input size, channels, the weights read):", ""]
     for label, row in rows.items():
@@ -180,12 +216,19 @@ def table_markdown(rows: dict[str, dict], source: Path, command: str | None = No
     return "\n".join(lines)
 
 
+def floors_of(rows: dict[str, dict]) -> list[dict]:
+    """The floors (learned.reporting.table_references.FLOORS) of the rows' input size and dataset
+    schema, when every row shares them; none otherwise."""
+    kinds = {(row["model"].get("resolution"), row.get("schema_version", 1)) for row in rows.values()}
+    return FLOORS.get(kinds.pop(), []) if len(kinds) == 1 else []
+
+
 _FLOOR_STYLE = {"random bin": ("tab:gray", "--"), "constant": ("tab:orange", ":"), "hue-histogram": ("tab:green", "-.")}
 
 
 def plot_tables(rows: dict[str, dict], path: Path) -> None:
     """One panel per split: a bar per (row, head) with the seeds' std, vertical lines at the
-    floors (learned.reporting.table_references.FLOORS, for the rows' input size) and a marker
+    floors (learned.reporting.table_references.FLOORS, for the rows' input size and schema) and a marker
     at the paper's figure where the paper reports that row."""
     import matplotlib
 
@@ -193,8 +236,7 @@ def plot_tables(rows: dict[str, dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     labels = [(label, head) for label, row in rows.items() for head in sorted({h for s in row["splits"].values() for h in s})]
-    resolutions = {row["model"].get("resolution") for row in rows.values()}
-    floors = FLOORS.get(resolutions.pop(), []) if len(resolutions) == 1 else []
+    floors = floors_of(rows)
     figure, axes = plt.subplots(1, 3, figsize=(16, 0.35 * len(labels) + 2.6), sharey=True)
     positions = np.arange(len(labels))
     handles: dict[str, object] = {}

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 SPLITS = ("test1", "test2", "test3")
 
-FLOORS: dict[int, list[dict]] = {
-    128: [
+FLOORS: dict[tuple[int, int], list[dict]] = {
+    (128, 1): [
         {"name": "random bin", "values": {"test1": 31.9, "test2": 26.8, "test3": 23.8},
          "source": "results/offline_128px.jsonl (eval-offline --predictor random; test2 on the tables' 800 pairs)"},
         {"name": "constant", "values": {"test1": 3.1, "test2": 3.1, "test3": 2.5},
@@ -29,7 +29,7 @@ FLOORS: dict[int, list[dict]] = {
         {"name": "hue-histogram", "values": {"test1": 95.6, "test2": 89.2, "test3": 91.9},
          "source": "results/offline_128px.jsonl (eval-offline --predictor hue-histogram; test2 on the tables' 800 pairs)"},
     ],
-    64: [
+    (64, 1): [
         {"name": "random bin", "values": {"test1": 29.4, "test2": 27.0, "test3": 21.9},
          "source": "results/offline_64px.jsonl (eval-offline --predictor random; test2 on the tables' 800 pairs)"},
         {"name": "constant", "values": {"test1": 4.4, "test2": 4.4, "test3": 2.5},
