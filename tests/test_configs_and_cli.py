@@ -189,7 +189,7 @@ def test_every_config_file_loads_and_names_its_command():
     from learned.training.colour_corrector import CorrectorTrainConfig
 
     files = sorted(CONFIGS.glob("*.yaml"))
-    assert [f.name for f in files] == ["colour_corrector.yaml", "daml.yaml", "factorial.yaml", "paper_gpu.yaml",
+    assert [f.name for f in files] == ["colour_corrector.yaml", "daml.yaml", "factorial.yaml", "mil.yaml", "mlma_daml.yaml", "paper_gpu.yaml",
                                        "shipped.yaml", "table.yaml", "tar_mil.yaml"]
     for path in files:
         header = [line for line in path.read_text().splitlines() if line.startswith("#")]
@@ -259,6 +259,10 @@ def test_check_config_validates_the_paper_config_without_data_or_training(capsys
     # Neither data nor a resolution: one line, exit 2 (the factorial's config names no data).
     assert train_main(["--config", str(CONFIGS / "factorial.yaml"), "--method", "daml", "--check-config"]) == 2
     assert "give --data, or model.resolution" in capsys.readouterr().err
+    # MIL's config adapts to robot demos: its check steps a task whose demo carries a place.
+    assert train_main(["--config", str(CONFIGS / "mil.yaml"), "--check-config", "--model-option", "resolution=32",
+                       "--channels", "8"]) == 0
+    assert yaml.safe_load(capsys.readouterr().out)["method"] == "mil"
     assert not list(tmp_path.iterdir())
 
 

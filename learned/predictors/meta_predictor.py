@@ -28,7 +28,8 @@ from perception.calibration import CameraCalibration
 from perception.errors import UserError
 
 SHIPPED = {"mlma-daml++": SHIPPED_CHECKPOINTS / "mlma_daml_pp", "tar-mil": SHIPPED_CHECKPOINTS / "tar_mil",
-           "daml": SHIPPED_CHECKPOINTS / "daml",
+           "daml": SHIPPED_CHECKPOINTS / "daml", "mil": SHIPPED_CHECKPOINTS / "mil",
+           "mlma-daml": SHIPPED_CHECKPOINTS / "mlma_daml",
            "mlma-daml++-faithful": SHIPPED_CHECKPOINTS / "mlma_daml_pp_faithful"}
 
 

@@ -1,7 +1,8 @@
 """Reference figures drawn on the Tables I-III picture: the floors a learned row must beat, and
 the paper's reported success rates. Percent, per split; each figure names its source.
 
-Floors (measured in this project, offline, within 8 cm of the target bin's centre):
+Floors (measured in this project, offline, within 8 cm of the target bin's centre), keyed by
+(input size, dataset schema):
 - random bin: `eval-offline --predictor random` (told the bin centres; reads no image, so the
   figure holds at every input size).
 - constant: the training scenes' mean target for every query, the floor of a regression head
@@ -37,6 +38,16 @@ FLOORS: dict[tuple[int, int], list[dict]] = {
                    "data=TRAIN.h5; test2 on the tables' 800 pairs)"},
         {"name": "hue-histogram", "values": {"test1": 91.2, "test2": 81.0, "test3": 90.0},
          "source": "results/offline_64px.jsonl (eval-offline --predictor hue-histogram; test2 on the tables' 800 pairs)"},
+    ],
+    # The schema-2 paper track at 64 px (results/factorial_floors_64px.jsonl, floor-battery; test2
+    # on all 3200 pairs, the tables score 160 of them). "swapped": with another task's demo.
+    (64, 2): [
+        {"name": "random bin", "values": {"test1": 20.6, "test3": 29.4}, "swapped": {"test1": 20.6, "test3": 29.4},
+         "source": "results/factorial_floors_64px.jsonl (floor-battery: random)"},
+        {"name": "constant", "values": {"test1": 5.0, "test3": 7.5}, "swapped": {"test1": 5.0, "test3": 7.5},
+         "source": "results/factorial_floors_64px.jsonl (floor-battery: constant, the training split's mean place position)"},
+        {"name": "hue-histogram", "values": {"test1": 56.2, "test3": 67.5}, "swapped": {"test1": 13.8, "test3": 16.2},
+         "source": "results/factorial_floors_64px.jsonl (floor-battery: hue-histogram)"},
     ],
 }
 

@@ -196,10 +196,12 @@ def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool
         report["note"] = "loader_workers 0 loads the whole train split into memory"
     if step:
         generator = torch.Generator().manual_seed(0)
+        # A robot demo carries its place position (MIL's inner loss clones it); a human video none.
+        demo_place = 0.4 if spec.train.support_domain == "robot" else float("nan")
         batch = MetaBatch(support=torch.rand(1, model.config.frames, 3, resolution, resolution, generator=generator),
                           query=torch.rand(1, 3, resolution, resolution, generator=generator),
                           place_W=torch.full((1, 3), 0.4), cell_index=torch.zeros(1, dtype=torch.long),
-                          support_labels=SupportLabels(torch.full((1, 3), float("nan")), torch.full((1,), -1)))
+                          support_labels=SupportLabels(torch.full((1, 3), demo_place), torch.full((1,), -1)))
         start = time.perf_counter()
         loss = task_losses(model, batch, spec.train.inner, model.config.cl_loss, "loop").mean()
         loss.backward()

@@ -1,0 +1,25 @@
+# The shipped MLMA-DAML checkpoint (learned/checkpoints/mlma_daml; docs/configs.md, section 4):
+# the factorial's config (configs/factorial.yaml) with MLMA-DAML's F head reading its softmax
+# logits times 10 (fcl_temperature), the cell chosen on the validation splits over the
+# published factor 1 (whose F head stays at the constant). Its designed parts are those of
+# the prototype MLMA-DAML++ (hue histogram, object-hue prior, prototype step 50, colour
+# corrector, denoiser). The final weights are shipped.
+#
+#   meta-train --config configs/mlma_daml.yaml --out runs/mlma_daml
+method: mlma-daml
+model:
+  channels: 32
+  fcl_temperature: 10.0
+train:
+  iterations: 1500
+  batch: 8
+  outer_lr: 1.0e-3
+  seed: 0
+  save_every: 100
+  validation_pairs: 96
+  inner:
+    steps: 1
+    step_size: 50.0
+data:
+  - data64/paper_train.h5
+val: data64/paper_val.h5
