@@ -42,11 +42,14 @@ FLOORS: dict[tuple[int, int], list[dict]] = {
     # The schema-2 paper track at 64 px (results/factorial_floors_64px.jsonl, floor-battery; test2
     # on all 3200 pairs, the tables score 160 of them). "swapped": with another task's demo.
     (64, 2): [
-        {"name": "random bin", "values": {"test1": 20.6, "test3": 29.4}, "swapped": {"test1": 20.6, "test3": 29.4},
+        {"name": "random bin", "values": {"test1": 20.6, "test2": 25.3, "test3": 29.4},
+         "swapped": {"test1": 20.6, "test2": 25.3, "test3": 29.4},
          "source": "results/factorial_floors_64px.jsonl (floor-battery: random)"},
-        {"name": "constant", "values": {"test1": 5.0, "test3": 7.5}, "swapped": {"test1": 5.0, "test3": 7.5},
+        {"name": "constant", "values": {"test1": 5.0, "test2": 5.0, "test3": 7.5},
+         "swapped": {"test1": 5.0, "test2": 5.0, "test3": 7.5},
          "source": "results/factorial_floors_64px.jsonl (floor-battery: constant, the training split's mean place position)"},
-        {"name": "hue-histogram", "values": {"test1": 56.2, "test3": 67.5}, "swapped": {"test1": 13.8, "test3": 16.2},
+        {"name": "hue-histogram", "values": {"test1": 56.2, "test2": 41.8, "test3": 67.5},
+         "swapped": {"test1": 13.8, "test2": 17.0, "test3": 16.2},
          "source": "results/factorial_floors_64px.jsonl (floor-battery: hue-histogram)"},
     ],
 }
