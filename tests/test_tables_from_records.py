@@ -78,3 +78,15 @@ def test_swapped_demo_scores_and_schema_2_floors_join_the_tables(tmp_path):
     assert "| daml | - | - | F | 50.0% (1 seed) | 20.0% (1 seed) | +30.0 |" in table
     random_bin = next(f for f in FLOORS[(64, 2)] if f["name"] == "random bin")
     assert f"| random bin (nothing learned) | - | - | - | {random_bin['values']['test1']:.1f}% |" in table
+
+
+def test_the_schema_2_tables_regenerate_from_their_record():
+    from learned.reporting.meta_tables import rows_from_records, table_markdown
+
+    records = read_records(ROOT / "results/tables_64px_schema2.jsonl")
+    assert {r.get("schema_version") for r in records} == {2}
+    assert all("swapped_success" in e for r in records for e in r["eval"].values())
+    generated = table_markdown(rows_from_records(records), ROOT / "results/tables_64px_schema2.jsonl")
+    committed = (ROOT / "docs/results.md").read_text()
+    assert _block(generated) == _block(committed)
+    assert "| random bin (nothing learned) | - | - | - | 20.6% | 20.6% | +0.0 |" in generated
