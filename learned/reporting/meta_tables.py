@@ -180,31 +180,28 @@ def table_markdown(rows: dict[str, dict], source: Path, command: str | None = No
              "target bin centre, mean ± std over the seeds recorded (population std, ddof 0); each head of a method is",
              "its own row. MIL has no test1/test2 entry: its inner loss clones a demo's actions, which human videos do",
              "not have.", ""]
+    # With swapped-demo scores, each table gains their column and the gap, and opens with the
+    # nothing-learned floors of the rows' size and schema.
     swapped = any(row["swapped"] for row in rows.values())
-    floors = floors_of(rows)
+    columns = ["own demo", "another task's demo", "gap"] if swapped else ["success"]
+    floors = floors_of(rows) if swapped else []
     for split, title in TABLES:
-        if swapped:
-            lines += [f"### {title}", "", "| method | n | d | head | own demo | another task's demo | gap |",
-                      "|---|---|---|---|---|---|---|"]
-            for floor in floors:
-                if split in floor["values"]:
-                    other = floor.get("swapped", {}).get(split)
-                    shown = "-" if other is None else f"{other:.1f}%"
-                    gap = "-" if other is None else f"{floor['values'][split] - other:+.1f}"
-                    lines.append(f"| {floor['name']} (nothing learned) | - | - | - | {floor['values'][split]:.1f}% | {shown} | {gap} |")
-        else:
-            lines += [f"### {title}", "", "| method | n | d | head | success |", "|---|---|---|---|---|"]
+        lines += [f"### {title}", "", "| " + " | ".join(["method", "n", "d", "head", *columns]) + " |",
+                  "|" + "---|" * (4 + len(columns))]
+        for floor in (f for f in floors if split in f["values"]):
+            own, other = floor["values"][split], floor.get("swapped", {}).get(split)
+            shown, gap = ("-", "-") if other is None else (f"{other:.1f}%", f"{own - other:+.1f}")
+            lines.append(f"| {floor['name']} (nothing learned) | - | - | - | {own:.1f}% | {shown} | {gap} |")
         for label, row in rows.items():
             n = row["model"].get("num_heads", "-")
             d = row["model"].get("decay", "-")
             name = row["method"] + "".join(f" ({field}={value})" for field, value in row_options(row).items())
             for head, rates in sorted(row["splits"].get(split, {}).items()):
-                if not swapped:
-                    lines.append(f"| {name} | {n} | {d} | {head} | {cell(rates)} |")
-                    continue
-                other = row["swapped"].get(split, {}).get(head)
-                gap = "-" if not other else f"{100 * (np.mean(rates) - np.mean(other)):+.1f}"
-                lines.append(f"| {name} | {n} | {d} | {head} | {cell(rates)} | {cell(other)} | {gap} |")
+                cells = [cell(rates)]
+                if swapped:
+                    other = row["swapped"].get(split, {}).get(head)
+                    cells += [cell(other), "-" if not other else f"{100 * (np.mean(rates) - np.mean(other)):+.1f}"]
+                lines.append(f"| {name} | {n} | {d} | {head} | {' | '.join(cells)} |")
         lines.append("")
     lines += ["Runs (label: method, seeds, iterations x batch, inner step size, input size, channels, the weights read):", ""]
     for label, row in rows.items():
