@@ -25,6 +25,7 @@ from json_report import bench_document, emit
 from learned.config import HelpFormatter
 from learned.predictors.interface import Demonstration, GoalQuery
 from learned.predictors.registry import make_goal_predictor
+from learned.runtime import reuse_freed_memory
 from learned.methods.registry import build_model, method_names
 from learned.data.task_data import random_meta_batch
 from learned.training.train import TrainConfig, meta_loss
@@ -81,6 +82,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    allocator_tuned = reuse_freed_memory()  # as pick-to-bin, eval-offline and meta-eval run
     settings = {
         "resolution": args.resolution,
         "batch": args.batch,
@@ -89,6 +91,7 @@ def main() -> None:
         "device": "cpu",
         "checkpoint": str(args.checkpoint) if args.checkpoint else None,
         "repeats": args.repeats,
+        "reuse_freed_memory": allocator_tuned,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__},
     }
     records = []  # one per method: meta-training throughput

@@ -127,3 +127,52 @@ def test_auto_picks_the_core_by_device_and_size_and_never_batches_a_branching_me
         resolve_core("vmap", "cpu", 64, mlma)
     with pytest.raises(ValueError, match="unknown MAML core"):
         resolve_core("fast", "cpu", 64, daml)
+
+
+def test_the_evaluation_inner_loop_gives_first_order_phi_and_leaves_theta_untouched():
+    """adapt_to_demo outside training runs on plain autograd (maml.adapt_values), not a function
+    transform: it must give the transform's first-order phi, for every method with an inner
+    loop, and leave the model's parameters and their requires_grad as they were."""
+    import dataclasses
+
+    from learned.data.task_data import random_meta_batch
+    from learned.methods.registry import build_model, method_names
+    from learned.training.maml import module_params
+    from learned.training.train import TrainConfig, _inner_loss, adapt_to_demo
+
+    batch = random_meta_batch(1, 32, seed=1)
+    demo, labels = batch.support[0], batch.support_labels.task(0)
+    checked = 0
+    for method in method_names():
+        torch.manual_seed(0)
+        model = build_model(method, resolution=32, channels=8).eval()
+        names = model.adapted_parameter_names()
+        if not names:
+            continue
+        inner = TrainConfig.for_method(method).inner
+        params, buffers = module_params(model)
+        theta = {name: value.detach().clone() for name, value in params.items()}
+        reference = adapt(_inner_loss(model), {k: v.detach() for k, v in params.items()}, buffers,
+                          (model.read_demo(demo), labels), dataclasses.replace(inner, adapted=names, first_order=True))
+        phi, _ = adapt_to_demo(model, demo, labels, inner, training=False)
+        step = max(float((reference[name] - theta[name]).abs().max()) for name in names)
+        assert step > 0, f"{method}: the inner step moved nothing"
+        for name in names:
+            assert (phi[name] - reference[name]).abs().max() <= 1e-4 * step, f"{method}: {name}"
+        assert all(torch.equal(value, theta[name]) and value.requires_grad for name, value in model.named_parameters())
+        checked += 1
+    assert checked >= 8
+
+
+def test_the_hue_histogram_in_place_equals_its_formula():
+    from learned.methods.layers import HUE_EXPONENT_FLOOR, hue_histogram, hue_saturation_value
+
+    images = torch.rand(2, 3, 16, 16, generator=torch.Generator().manual_seed(0))
+    fast = hue_histogram(images, 32, 0.4)
+    traced = hue_histogram(images.clone().requires_grad_(), 32, 0.4)
+    hue, saturation, value = hue_saturation_value(images)
+    distance = (hue.unsqueeze(-3) - torch.arange(32)[:, None, None] / 32).abs()
+    distance = torch.minimum(distance, 1 - distance)
+    formula = ((saturation - 0.4).clamp(min=0) / 0.6 * value).unsqueeze(-3) * torch.exp(
+        (-0.5 * (distance / (0.5 / 32)) ** 2).clamp(min=HUE_EXPONENT_FLOOR))
+    assert torch.equal(fast, formula) and torch.equal(traced.detach(), formula) and traced.requires_grad

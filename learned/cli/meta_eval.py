@@ -19,6 +19,7 @@ from pathlib import Path
 
 from learned.config import HelpFormatter, add_options, given_options, load_file, merged
 from learned.reporting.markdown import write_between_markers
+from learned.runtime import reuse_freed_memory
 from learned.reporting.results import command_line, evaluation_document, write_document
 from learned.reporting.meta_tables import (TABLE_BEGIN, TABLE_END, load_records, plot_tables, rows_from_records,
                                            table_markdown, write_records)
@@ -87,6 +88,7 @@ def main(argv=None) -> int:
         if args.checkpoint is None or args.data is None:
             raise UserError("give --checkpoint and --data (or --table RUNS)")
         config = eval_config(args)
+        reuse_freed_memory()
         summary = evaluate_checkpoint(args.checkpoint, args.data, config)
         print(json.dumps({key: value for key, value in summary.items() if key != "records"}))
         if args.json:

@@ -86,14 +86,21 @@ def hue_histogram(images: torch.Tensor, bins: int, saturation_floor: float = 0.0
     of the histogram. ... x 3 x H x W -> ... x bins x H x W."""
     hue, saturation, value = hue_saturation_value(images)
     centres = torch.arange(bins, device=images.device, dtype=images.dtype) / bins
-    distance = (hue.unsqueeze(-3) - centres[:, None, None]).abs()
-    distance = torch.minimum(distance, 1 - distance)
     sigma = 0.5 / bins
     weight = (saturation - saturation_floor).clamp(min=0.0) / (1.0 - saturation_floor) * value
+    distance = hue.unsqueeze(-3) - centres[:, None, None]
     # The exponent is floored at HUE_EXPONENT_FLOOR: far bins would otherwise give subnormal
     # floats (below 1e-38), which the CPU computes many times slower; the floor changes a
     # value by less than 1e-26.
-    return weight.unsqueeze(-3) * torch.exp((-0.5 * (distance / sigma) ** 2).clamp(min=HUE_EXPONENT_FLOOR))
+    if images.requires_grad:
+        distance = torch.minimum(distance.abs(), 1 - distance.abs())
+        return weight.unsqueeze(-3) * torch.exp((-0.5 * (distance / sigma) ** 2).clamp(min=HUE_EXPONENT_FLOOR))
+    # The same values computed in place: the histogram is `bins` times the image, and each
+    # fresh tensor of that size costs the allocator more than the arithmetic on it.
+    distance = distance.abs_()
+    distance = torch.minimum(distance, 1 - distance, out=distance)
+    exponent = distance.square_().mul_(-0.5 / sigma**2).clamp_(min=HUE_EXPONENT_FLOOR)
+    return exponent.exp_().mul_(weight.unsqueeze(-3))
 
 
 HUE_EXPONENT_FLOOR = -60.0
@@ -130,17 +137,16 @@ def median_filter(image: torch.Tensor) -> torch.Tensor:
 def bilateral_filter(image: torch.Tensor, sigma_range: float, sigma_space: float = 1.5, radius: int = 2) -> torch.Tensor:
     """Edge-preserving smoothing: each pixel becomes the mean of its neighbours weighted by
     distance and by colour likeness, so a bin's pixels average with each other and not with
-    the table around it. C x H x W -> C x H x W."""
-    height, width = image.shape[-2:]
-    padded = nn.functional.pad(image[None], (radius,) * 4, mode="replicate")[0]
-    total, weights = torch.zeros_like(image), image.new_zeros(1, height, width)
-    for dy in range(-radius, radius + 1):
-        for dx in range(-radius, radius + 1):
-            neighbour = padded[:, radius + dy : radius + dy + height, radius + dx : radius + dx + width]
-            likeness = ((neighbour - image) ** 2).sum(0, keepdim=True) / (2 * sigma_range**2)
-            weight = torch.exp(-likeness - (dy * dy + dx * dx) / (2 * sigma_space**2))
-            total, weights = total + weight * neighbour, weights + weight
-    return total / weights
+    the table around it. C x H x W -> C x H x W; all (2 radius + 1)^2 neighbours at once."""
+    channels, height, width = image.shape
+    size = 2 * radius + 1
+    padded = nn.functional.pad(image[None], (radius,) * 4, mode="replicate")
+    neighbours = nn.functional.unfold(padded, size).view(channels, size * size, height, width)
+    offsets = torch.arange(-radius, radius + 1, dtype=image.dtype, device=image.device)
+    spatial = ((offsets[:, None] ** 2 + offsets[None, :] ** 2) / (2 * sigma_space**2)).flatten()
+    likeness = (neighbours - image[:, None]).pow(2).sum(0) / (2 * sigma_range**2)
+    weight = torch.exp(-(likeness + spatial[:, None, None]))  # neighbours x H x W
+    return (neighbours * weight).sum(1) / weight.sum(0)
 
 
 def descriptor_frames(frames: torch.Tensor, noise_sigma: float) -> torch.Tensor:

@@ -19,11 +19,10 @@ import torch
 from learned.training.checkpoint import SHIPPED_CHECKPOINTS, CheckpointError, load_weights
 from learned.training.runs import load_run
 from learned.predictors.interface import Demonstration, GoalPrediction, GoalPredictor, GoalQuery
-from learned.training.maml import call
 from learned.methods.base import SupportLabels
 from learned.methods.registry import method_names
 from learned.data.task_data import to_images
-from learned.training.train import GRID_READINGS, PEAK_HEAD, adapt_to_demo, grid_softmax, pick_device
+from learned.training.train import GRID_READINGS, PEAK_HEAD, adapt_to_demo, grid_softmax, pick_device, predict_adapted
 from perception.calibration import CameraCalibration
 from perception.errors import UserError
 
@@ -73,8 +72,7 @@ class MetaPredictor(GoalPredictor):
         labels = SupportLabels(torch.tensor(place, dtype=torch.float32, device=self.device),
                                torch.tensor(-1, device=self.device))
         self._demo = to_images(demonstration.frames, self.device)
-        with torch.enable_grad():
-            self._adapted = adapt_to_demo(self.model, self._demo, labels, self.inner, training=False)
+        self._adapted, _ = adapt_to_demo(self.model, self._demo, labels, self.inner, training=False)
         # The demo itself, not its id(): a freed demo's id can be reused by the next one.
         self._adapted_to = demonstration
 
@@ -85,9 +83,7 @@ class MetaPredictor(GoalPredictor):
             raise UserError(f"{self.method} needs a demonstration before it can predict")
         if query.rgb.shape[:2] != (self.resolution, self.resolution):
             raise UserError(f"query image must be {self.resolution} x {self.resolution}, got {query.rgb.shape[:2]}")
-        phi, buffers = self._adapted
-        with torch.no_grad():
-            outputs = call(self.model, phi, buffers, to_images(query.rgb[None], self.device), demo=self._demo)
+        outputs = predict_adapted(self.model, self._adapted, to_images(query.rgb[None], self.device), self._demo)
         heatmap = None
         if "grid_logits" in outputs:
             heatmap = grid_softmax(outputs["grid_logits"][0]).cpu().numpy()

@@ -42,8 +42,7 @@ def adaptation_diagnostics(model, data: TaskData, pairs: list[tuple[int, int]], 
         outputs = {}
         for index, name in enumerate(("own", "swapped")):
             demo = batch.support[index]
-            with torch.enable_grad():
-                phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(index), inner, training=False)
+            phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(index), inner, training=False)
             head, outputs[name] = _output(model, phi, buffers, batch.query[:1], demo)
             if name == "own":
                 theta = {k: v.detach() for k, v in dict(model.named_parameters()).items()}

@@ -15,6 +15,7 @@ tasks' frames, later steps and the query as grouped ones). "auto" picks per devi
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from collections.abc import Callable, Mapping
 
@@ -76,6 +77,44 @@ def adapt(
         for name in names:
             phi[name] = phi[name] - _step(name, gradients[name], config, step_sizes)
     return phi
+
+
+def adapt_values(
+    inner_loss: Callable[[Params], torch.Tensor],
+    adapted: Params,
+    config: InnerLoopConfig,
+) -> Params:
+    """The adapted parameters' values after config.steps first-order inner steps, for
+    evaluation: the same phi as `adapt` with first_order, on plain autograd. Only `adapted`
+    (detached copies, made leaves here) carry a gradient; `inner_loss(adapted)` evaluates the
+    module with them (a functional call that swaps only them), so every operation that does not
+    read them runs once, untraced, and nothing passes through a function transform, whose
+    per-operation overhead exceeds the small operations' cost. The module's own parameters must
+    not require grad (`parameters_frozen`)."""
+    phi = {name: value.detach() for name, value in adapted.items()}
+    for _ in range(config.steps):
+        leaves = {name: value.clone().requires_grad_() for name, value in phi.items()}
+        with torch.enable_grad():
+            loss = inner_loss(leaves)
+        gradients = torch.autograd.grad(loss, list(leaves.values()), allow_unused=True)
+        phi = {name: (value - _step(name, torch.zeros_like(value) if g is None else g, config, None)).detach()
+               for (name, value), g in zip(leaves.items(), gradients)}
+    return phi
+
+
+@contextlib.contextmanager
+def parameters_frozen(module: torch.nn.Module):
+    """Inside the block none of the module's parameters requires grad, so autograd traces
+    only what reads the tensors made leaves there (`adapt_values`); their flags are restored
+    after."""
+    flags = [(parameter, parameter.requires_grad) for parameter in module.parameters()]
+    for parameter, _ in flags:
+        parameter.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for parameter, flag in flags:
+            parameter.requires_grad_(flag)
 
 
 def adapt_tasks(

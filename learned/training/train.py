@@ -8,11 +8,22 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.func import functional_call
 
 from learned.config import option
 from learned.methods.registry import inner_step_size, method_entry
 from learned.training.evaluation import SUCCESS_RADIUS
-from learned.training.maml import MAML_CORES, InnerLoopConfig, adapt, adapt_tasks, call, module_params, resolve_core
+from learned.training.maml import (
+    MAML_CORES,
+    InnerLoopConfig,
+    adapt,
+    adapt_tasks,
+    adapt_values,
+    call,
+    module_params,
+    parameters_frozen,
+    resolve_core,
+)
 from learned.training.precision import check_precision, full_precision
 from learned.methods.base import MetaModel, SupportLabels, outer_loss
 from learned.data.task_data import ENHANCEMENTS, MetaBatch, TaskData, batch_from_pairs, check_enhancements
@@ -134,9 +145,26 @@ def adapt_to_demo(model: MetaModel, demo: torch.Tensor, labels: SupportLabels | 
         params = {k: v.detach() for k, v in params.items()}
     if not names or inner.steps == 0:
         return params, buffers
-    config = dataclasses.replace(inner, adapted=names, first_order=inner.first_order or not training)
+    if not training:
+        return {**params, **_adapted_values(model, demo, labels, inner, names)}, buffers
+    config = dataclasses.replace(inner, adapted=names)
     with full_precision(demo.device):
         return adapt(_inner_loss(model), params, buffers, (model.read_demo(demo), labels), config), buffers
+
+
+def _adapted_values(model: MetaModel, demo: torch.Tensor, labels: SupportLabels | None, inner: InnerLoopConfig,
+                    names: tuple[str, ...]) -> dict[str, torch.Tensor]:
+    """The adapted parameters after the inner loop, first order and on plain autograd
+    (maml.adapt_values): the same values as `adapt` gives outside training."""
+    config = dataclasses.replace(inner, adapted=names, first_order=True)
+    with torch.no_grad():
+        read = model.read_demo(demo)
+
+    def inner_loss(adapted):
+        return functional_call(model, adapted, (read,), {"mode": "inner", "support": labels}, tie_weights=False)
+
+    with parameters_frozen(model), full_precision(demo.device):
+        return adapt_values(inner_loss, {name: model.get_parameter(name) for name in names}, config)
 
 
 def meta_loss(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str = "cross_entropy",
@@ -198,8 +226,12 @@ def _task_losses_batched(model: MetaModel, batch: MetaBatch, inner: InnerLoopCon
 
 
 @torch.no_grad()
-def _predict(model, phi, buffers, query, demo):
-    return call(model, phi, buffers, query, demo=demo)
+def predict_adapted(model: MetaModel, phi: dict[str, torch.Tensor], query: torch.Tensor, demo: torch.Tensor | None):
+    """The model's outputs with phi; only the adapted parameters are swapped in (the others
+    are theta's values). No method ties weights, so the functional call skips its search for
+    tied ones (a walk over every submodule, a millisecond a call)."""
+    return functional_call(model, {name: phi[name] for name in model.adapted_parameter_names()}, (query,),
+                           {"demo": demo}, tie_weights=False)
 
 
 def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: InnerLoopConfig, device,
@@ -216,9 +248,8 @@ def evaluate_pairs(model: MetaModel, data: TaskData, pairs, domain: str, inner: 
         batch = batch_from_pairs(data, chunk, domain, device)
         for task, (_, query_id) in enumerate(chunk):
             demo = batch.support[task]
-            with torch.enable_grad():
-                phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(task), inner, training=False)
-            outputs = _predict(model, phi, buffers, batch.query[task : task + 1], demo)
+            phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(task), inner, training=False)
+            outputs = predict_adapted(model, phi, batch.query[task : task + 1], demo)
             target = data.target_centre_W[query_id]
             errors = {head: float(np.linalg.norm(position[:2] - target[:2]))
                       for head, position in head_positions(outputs, data, query_id).items()}

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from learned.predictors.interface import GoalPredictor
 from learned.predictors.registry import make_goal_predictor
+from learned.runtime import reuse_freed_memory
 from perception.errors import UserError
 
 
@@ -42,7 +43,10 @@ def predictor_options(pairs: list[str]) -> dict:
 
 
 def predictor_from_args(args) -> GoalPredictor:
-    """The predictor named by --predictor, with --checkpoint, --head and --predictor-option when given."""
+    """The predictor named by --predictor, with --checkpoint, --head and --predictor-option when
+    given. The process keeps freed tensor memory for reuse (learned.runtime), which speeds a
+    learned predictor's adaptation."""
+    reuse_freed_memory()
     kwargs = predictor_options(getattr(args, "predictor_option", []))
     if args.checkpoint:
         kwargs["checkpoint"] = args.checkpoint
