@@ -119,17 +119,23 @@ def test_daml_s_bias_transformation_is_adapted_and_read_by_its_head(method, head
     assert losses[-1] < losses[0], losses
 
 
-def test_daml_s_demo_recognition_trains_the_trunk_but_stays_out_of_the_inner_loss():
+@pytest.mark.parametrize("method", ["daml", "mil"])
+def test_demo_recognition_trains_the_trunk_but_stays_out_of_the_inner_loss(method):
     torch.manual_seed(0)
-    model = build_model("daml", resolution=R, channels=8, head="CL", demo_recognition=True)
+    model = build_model(method, resolution=R, channels=8, head="CL", demo_recognition=True)
     demo = _batch().support[0]
-    assert model.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(5))) > 0
-    assert model.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(-1))) == 0
+    labels = SupportLabels(torch.tensor([0.4, 0.0, 0.14]), torch.tensor(5))
+    loss = model.support_loss(demo, labels)
+    assert loss > 0
+    loss.backward()
+    assert model.recognition.weight.grad is not None and model.trunk[0].conv.weight.grad is not None
+    model.zero_grad(set_to_none=True)
+    assert model.support_loss(demo, SupportLabels(labels.place_W, torch.tensor(-1))) == 0
     assert not any(name.startswith("recognition") for name in model.adapted_parameter_names())
-    model.inner_loss(demo).backward()
+    model.inner_loss(demo, labels).backward()
     assert model.recognition.weight.grad is None
-    plain = build_model("daml", resolution=R, channels=8)
-    assert not hasattr(plain, "recognition") and plain.support_loss(demo, SupportLabels(torch.zeros(3), torch.tensor(5))) == 0
+    plain = build_model(method, resolution=R, channels=8)
+    assert not hasattr(plain, "recognition") and plain.support_loss(demo, labels) == 0
 
 
 def test_mlma_daml_s_fcl_temperature_sharpens_its_softmax_and_keeps_the_weights():

@@ -117,6 +117,18 @@ def is_adapted_policy_weight(name: str) -> bool:
     return not (".norm" in name or name.startswith(("loss_", "recognition")))
 
 
+def recognition_loss(score, last_frame_features: torch.Tensor, support: SupportLabels | None,
+                     grid_size: int) -> torch.Tensor:
+    """The demo's target as a recognition task: `score` (features -> one score per cell of
+    the feature map) on the demo's last frame, pooled to the M x M grid, against the target
+    bin's cell there by cross-entropy; zero where the cell is unknown."""
+    if support is None or int(support.target_cell) < 0:
+        return last_frame_features.new_zeros(())
+    side = last_frame_features.shape[-1]
+    grid = nn.functional.adaptive_avg_pool2d(score(last_frame_features).reshape(1, 1, side, side), grid_size)
+    return nn.functional.cross_entropy(grid.flatten(1), support.target_cell.reshape(1))
+
+
 class Daml(MetaModel):
     def __init__(self, config: DamlConfig):
         super().__init__()
@@ -173,16 +185,10 @@ class Daml(MetaModel):
         return self.recognition(last_frame_features).flatten()
 
     def support_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
-        """Cross-entropy of the recognition scores, pooled to the M x M grid, against the
-        target bin's cell in the demo's last frame (no loss where the label is unknown)."""
-        if not hasattr(self, "recognition") or support is None or int(support.target_cell) < 0:
+        """recognition_loss on the demo's last frame (zero without the recognition conv)."""
+        if not hasattr(self, "recognition"):
             return demo.new_zeros(())
-        features = self.features(demo[-1:])
-        side = features.shape[-1]
-        scores = self.recognition_logits(features).reshape(1, 1, side, side)
-        m = self.config.grid_size
-        grid = nn.functional.adaptive_avg_pool2d(scores, m).flatten(1)
-        return nn.functional.cross_entropy(grid, support.target_cell.reshape(1))
+        return recognition_loss(self.recognition_logits, self.features(demo[-1:]), support, self.config.grid_size)
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         features = self.features(query)

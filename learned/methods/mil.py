@@ -17,7 +17,7 @@ import dataclasses
 import torch
 from torch import nn
 
-from learned.methods.daml import conv_trunk, is_adapted_policy_weight
+from learned.methods.daml import conv_trunk, is_adapted_policy_weight, recognition_loss
 from learned.methods.layers import spatial_soft_argmax
 from learned.methods.base import (
     POSITION_SCALE,
@@ -39,6 +39,11 @@ class MilConfig(PolicyConfig):
     fc_hidden: int = 200
     fc_layers: int = 2
     bias_transformation: int = 10
+    # The demo's target as an auxiliary task of the trunk (off: MIL as published), DAML's
+    # switch of the same name: a 1 x 1 conv scores the demo's last frame against the target
+    # bin's cell there (learned.methods.daml.recognition_loss), evaluated with theta; its
+    # output reaches neither the inner loss nor the prediction.
+    demo_recognition: bool = False
 
     def __post_init__(self):
         super().__post_init__()
@@ -66,6 +71,8 @@ class Mil(MetaModel):
         if "C" in self.output_heads:
             # The bias transformation reaches the grid head as a map tiled over the features.
             self.post_update_grid = grid_head(c + config.bias_transformation)
+        if config.demo_recognition:
+            self.recognition = nn.Conv2d(c, 1, 1)
 
     def adapted_parameter_names(self) -> tuple[str, ...]:
         return tuple(name for name, _ in self.named_parameters()
@@ -83,6 +90,12 @@ class Mil(MetaModel):
             raise UserError("MIL adapts by behaviour cloning and needs a robot demonstration with its actions")
         predicted = position_from_features(self.pre_update_head, self._hidden(self.trunk(policy_input(demo, self.config))))
         return ((predicted - support.place_W) * POSITION_SCALE).pow(2).sum(dim=1).mean()
+
+    def support_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
+        if not self.config.demo_recognition:
+            return demo.new_zeros(())
+        features = self.trunk(policy_input(demo[-1:], self.config))
+        return recognition_loss(lambda f: self.recognition(f).flatten(), features, support, self.config.grid_size)
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         features = self.trunk(policy_input(query, self.config))
