@@ -138,6 +138,26 @@ def test_demo_recognition_trains_the_trunk_but_stays_out_of_the_inner_loss(metho
     assert not hasattr(plain, "recognition") and plain.support_loss(demo, labels) == 0
 
 
+def test_mlma_daml_s_leaky_fcl_keeps_a_gradient_where_every_relu_unit_is_dead():
+    torch.manual_seed(0)
+    plain = build_model("mlma-daml", resolution=R, channels=8, colour_corrected_demos=False)
+    leaky = build_model("mlma-daml", resolution=R, channels=8, colour_corrected_demos=False, fcl_negative_slope=0.01)
+    assert plain.state_dict().keys() == leaky.state_dict().keys()
+    leaky.load_state_dict(plain.state_dict())
+    for model in (plain, leaky):  # every unit of the first hidden layer negative for any input
+        with torch.no_grad():
+            model.fcl[0].bias.fill_(-100.0)
+    query = _batch().query[:2]
+    gradients = {}
+    for name, model in (("plain", plain), ("leaky", leaky)):
+        model.predict(query)["position"].sum().backward()
+        gradients[name] = model.fcl_attention.weight.grad
+    assert gradients["plain"] is None or float(gradients["plain"].abs().max()) == 0.0
+    assert float(gradients["leaky"].abs().max()) > 0.0
+    with pytest.raises(UserError, match="fcl_negative_slope"):
+        build_model("mlma-daml", resolution=R, fcl_negative_slope=1.5)
+
+
 def test_mlma_daml_s_fcl_temperature_sharpens_its_softmax_and_keeps_the_weights():
     torch.manual_seed(0)
     plain = build_model("mlma-daml", resolution=R, channels=8, colour_corrected_demos=False)

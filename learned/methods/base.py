@@ -175,14 +175,19 @@ def position_from_features(fcl: nn.Module, features: torch.Tensor) -> torch.Tens
     return fcl(features) / POSITION_SCALE + offset
 
 
-def hidden_layers(in_features: int, hidden: int, layers: int) -> nn.Sequential:
-    """`layers` x (Linear to `hidden`, ReLU): the policies' fully connected layers."""
+def hidden_layers(in_features: int, hidden: int, layers: int, negative_slope: float = 0.0) -> nn.Sequential:
+    """`layers` x (Linear to `hidden`, ReLU): the policies' fully connected layers; leaky
+    ReLUs of that slope for negative inputs when `negative_slope` > 0 (the activations hold no
+    weights, so the parameters' names are the same either way)."""
     modules = []
     for index in range(layers):
-        modules += [nn.Linear(in_features if index == 0 else hidden, hidden), nn.ReLU()]
+        activation = nn.LeakyReLU(negative_slope) if negative_slope else nn.ReLU()
+        modules += [nn.Linear(in_features if index == 0 else hidden, hidden), activation]
     return nn.Sequential(*modules)
 
 
-def fully_connected(in_features: int, hidden: int, layers: int, out_features: int = 3) -> nn.Sequential:
+def fully_connected(in_features: int, hidden: int, layers: int, out_features: int = 3,
+                    negative_slope: float = 0.0) -> nn.Sequential:
     """hidden_layers, then a linear output."""
-    return nn.Sequential(*hidden_layers(in_features, hidden, layers), nn.Linear(hidden if layers else in_features, out_features))
+    return nn.Sequential(*hidden_layers(in_features, hidden, layers, negative_slope),
+                         nn.Linear(hidden if layers else in_features, out_features))

@@ -95,6 +95,12 @@ class MlmaConfig(MethodConfig):
     # there takes thousands of steps. A factor > 1 starts it sharper (Levine et al. 2016 learn
     # such a temperature; here it is fixed, so checkpoints keep their weights).
     fcl_temperature: float = 1.0
+    # The FCL head's hidden layers as leaky ReLUs of this negative slope (0: ReLU, as
+    # published). Where every unit of the first hidden layer has gone negative for every query
+    # (measured: 0 of 100 alive in the F-only runs that stay at the constant), the head's output
+    # is its last bias, no gradient reaches anything before it, and training cannot recover; a
+    # leaky unit keeps a gradient.
+    fcl_negative_slope: float = 0.0
 
     @property
     def fixed_kernel(self) -> bool:
@@ -115,6 +121,8 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"unknown MLMA method '{self.method}'")
         if not self.fcl_temperature > 0.0:
             raise UserError(f"fcl_temperature must be positive, got {self.fcl_temperature}")
+        if not 0.0 <= self.fcl_negative_slope < 1.0:
+            raise UserError(f"fcl_negative_slope must lie in [0, 1), got {self.fcl_negative_slope}")
 
 
 class MlmaDaml(MetaModel):
@@ -151,7 +159,7 @@ class MlmaDaml(MetaModel):
         adapted_width = 2 * self.compared + (1 if config.hue_bins else 0)
         if config.use_fcl:
             self.fcl_attention = nn.Conv2d(adapted_width, adapted_width, 1)
-            self.fcl = fully_connected(2 * adapted_width, config.fc_hidden, 2)
+            self.fcl = fully_connected(2 * adapted_width, config.fc_hidden, 2, negative_slope=config.fcl_negative_slope)
         if config.use_cl:
             self.cl = nn.Sequential(ConvNormRelu(adapted_width, c, 3), nn.Conv2d(c, 1, 1))
 

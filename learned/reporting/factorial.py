@@ -42,6 +42,8 @@ def switches_of(model: dict) -> list[str]:
         switches.append("demo recognition (auxiliary)")
     if model.get("fcl_temperature", 1.0) != 1.0:
         switches.append(f"FCL softmax temperature {model['fcl_temperature']:g}")
+    if model.get("fcl_negative_slope", 0.0):
+        switches.append(f"FCL leaky ReLU {model['fcl_negative_slope']:g}")
     return switches
 
 
