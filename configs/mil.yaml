@@ -1,13 +1,16 @@
 # The shipped MIL checkpoint (learned/checkpoints/mil; docs/configs.md, section 4): the
-# factorial's config (configs/factorial.yaml) with MIL's CL head on RGB, inner step 0.005,
-# adapted from robot demos (its inner loss clones their actions) and validated on test3's
-# seed-1 split (make-demos --split test3 --seed 1 --tasks 48). The final weights are shipped.
+# factorial's config (configs/factorial.yaml) with MIL's CL head on RGB, the demo's target as
+# an auxiliary task of the trunk (demo_recognition, chosen on the validation split over the
+# same cell without it), inner step 0.005, adapted from robot demos (its inner loss clones
+# their actions) and validated on test3's seed-1 split (make-demos --split test3 --seed 1
+# --tasks 48). The final weights are shipped.
 #
 #   meta-train --config configs/mil.yaml --out runs/mil
 method: mil
 model:
   channels: 32
   head: CL
+  demo_recognition: true
 train:
   iterations: 1500
   batch: 8
