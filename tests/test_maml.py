@@ -176,3 +176,6 @@ def test_the_hue_histogram_in_place_equals_its_formula():
     formula = ((saturation - 0.4).clamp(min=0) / 0.6 * value).unsqueeze(-3) * torch.exp(
         (-0.5 * (distance / (0.5 / 32)) ** 2).clamp(min=HUE_EXPONENT_FLOOR))
     assert torch.equal(fast, formula) and torch.equal(traced.detach(), formula) and traced.requires_grad
+    # under vmap, as the batched MAML core runs a hue-input policy
+    batched = torch.func.vmap(lambda image: hue_histogram(image, 32, 0.4))(images)
+    torch.testing.assert_close(batched, formula)

@@ -98,7 +98,7 @@ def hue_histogram(images: torch.Tensor, bins: int, saturation_floor: float = 0.0
     # The same values computed in place: the histogram is `bins` times the image, and each
     # fresh tensor of that size costs the allocator more than the arithmetic on it.
     distance = distance.abs_()
-    distance = torch.minimum(distance, 1 - distance, out=distance)
+    distance = torch.minimum(distance, 1 - distance)  # not out=: vmap (the batched MAML core) has no rule for it
     exponent = distance.square_().mul_(-0.5 / sigma**2).clamp_(min=HUE_EXPONENT_FLOOR)
     return exponent.exp_().mul_(weight.unsqueeze(-3))
 
