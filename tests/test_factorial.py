@@ -119,10 +119,11 @@ def test_daml_s_bias_transformation_is_adapted_and_read_by_its_head(method, head
     assert losses[-1] < losses[0], losses
 
 
-@pytest.mark.parametrize("method", ["daml", "mil"])
-def test_demo_recognition_trains_the_trunk_but_stays_out_of_the_inner_loss(method):
+@pytest.mark.parametrize("method, options", [("daml", {"head": "CL"}), ("mil", {"head": "CL"}),
+                                             ("mlma-daml", {"colour_corrected_demos": False})])
+def test_demo_recognition_trains_the_trunk_but_stays_out_of_the_inner_loss(method, options):
     torch.manual_seed(0)
-    model = build_model(method, resolution=R, channels=8, head="CL", demo_recognition=True)
+    model = build_model(method, resolution=R, channels=8, demo_recognition=True, **options)
     demo = _batch().support[0]
     labels = SupportLabels(torch.tensor([0.4, 0.0, 0.14]), torch.tensor(5))
     loss = model.support_loss(demo, labels)
@@ -134,7 +135,7 @@ def test_demo_recognition_trains_the_trunk_but_stays_out_of_the_inner_loss(metho
     assert not any(name.startswith("recognition") for name in model.adapted_parameter_names())
     model.inner_loss(demo, labels).backward()
     assert model.recognition.weight.grad is None
-    plain = build_model(method, resolution=R, channels=8)
+    plain = build_model(method, resolution=R, channels=8, **options)
     assert not hasattr(plain, "recognition") and plain.support_loss(demo, labels) == 0
 
 

@@ -39,6 +39,7 @@ from learned.methods.base import (
     hidden_layers,
     policy_input,
     position_from_features,
+    recognition_loss,
 )
 from perception.errors import UserError
 
@@ -115,18 +116,6 @@ def adaptation_loss(in_features: int, config: DamlConfig) -> nn.Module:
 def is_adapted_policy_weight(name: str) -> bool:
     """Conv and linear weights and biases of the policy: not norms, not the learned loss."""
     return not (".norm" in name or name.startswith(("loss_", "recognition")))
-
-
-def recognition_loss(score, last_frame_features: torch.Tensor, support: SupportLabels | None,
-                     grid_size: int) -> torch.Tensor:
-    """The demo's target as a recognition task: `score` (features -> one score per cell of
-    the feature map) on the demo's last frame, pooled to the M x M grid, against the target
-    bin's cell there by cross-entropy; zero where the cell is unknown."""
-    if support is None or int(support.target_cell) < 0:
-        return last_frame_features.new_zeros(())
-    side = last_frame_features.shape[-1]
-    grid = nn.functional.adaptive_avg_pool2d(score(last_frame_features).reshape(1, 1, side, side), grid_size)
-    return nn.functional.cross_entropy(grid.flatten(1), support.target_cell.reshape(1))
 
 
 class Daml(MetaModel):

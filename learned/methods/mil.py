@@ -17,7 +17,7 @@ import dataclasses
 import torch
 from torch import nn
 
-from learned.methods.daml import conv_trunk, is_adapted_policy_weight, recognition_loss
+from learned.methods.daml import conv_trunk, is_adapted_policy_weight
 from learned.methods.layers import spatial_soft_argmax
 from learned.methods.base import (
     POSITION_SCALE,
@@ -29,6 +29,7 @@ from learned.methods.base import (
     hidden_layers,
     policy_input,
     position_from_features,
+    recognition_loss,
 )
 from perception.errors import UserError
 
@@ -41,7 +42,7 @@ class MilConfig(PolicyConfig):
     bias_transformation: int = 10
     # The demo's target as an auxiliary task of the trunk (off: MIL as published), DAML's
     # switch of the same name: a 1 x 1 conv scores the demo's last frame against the target
-    # bin's cell there (learned.methods.daml.recognition_loss), evaluated with theta; its
+    # bin's cell there (learned.methods.base.recognition_loss), evaluated with theta; its
     # output reaches neither the inner loss nor the prediction.
     demo_recognition: bool = False
 

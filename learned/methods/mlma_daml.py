@@ -54,8 +54,10 @@ from learned.training.maml import attention_factors
 from learned.methods.base import (
     MetaModel,
     MethodConfig,
+    SupportLabels,
     fully_connected,
     position_from_features,
+    recognition_loss,
 )
 from perception.errors import UserError
 
@@ -101,6 +103,11 @@ class MlmaConfig(MethodConfig):
     # is its last bias, no gradient reaches anything before it, and training cannot recover; a
     # leaky unit keeps a gradient.
     fcl_negative_slope: float = 0.0
+    # The demo's target as an auxiliary task (off: as published), DAML's and MIL's switch: a
+    # 1 x 1 conv scores the fused F_k of the demo's last frame against the target bin's cell
+    # there (learned.methods.base.recognition_loss), evaluated with theta; its output reaches
+    # neither the inner loss nor the prediction.
+    demo_recognition: bool = False
 
     @property
     def fixed_kernel(self) -> bool:
@@ -162,6 +169,8 @@ class MlmaDaml(MetaModel):
             self.fcl = fully_connected(2 * adapted_width, config.fc_hidden, 2, negative_slope=config.fcl_negative_slope)
         if config.use_cl:
             self.cl = nn.Sequential(ConvNormRelu(adapted_width, c, 3), nn.Conv2d(c, 1, 1))
+        if config.demo_recognition:
+            self.recognition = nn.Conv2d(width, 1, 1)
 
     def adapted_parameter_names(self) -> tuple[str, ...]:
         return tuple(f"prototypes.{k}" for k in range(len(self.prototypes)))
@@ -205,6 +214,12 @@ class MlmaDaml(MetaModel):
             output = torch.cat([shift + discrepancy[:n], discrepancy[n:].expand(len(shift), -1)], dim=1)
             total = total + self.alphas[k] * output.pow(2).mean()
         return total
+
+    def support_loss(self, demo: torch.Tensor, support: SupportLabels | None = None) -> torch.Tensor:
+        if not self.config.demo_recognition:
+            return demo.new_zeros(())
+        fused = sum(self.alphas[k] * f for k, f in enumerate(self.head_features(demo[-1:])))
+        return recognition_loss(lambda f: self.recognition(f).flatten(), fused, support, self.config.grid_size)
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         """query: B x 3 x R x R -> "position" (B x 3, metres) and/or "grid_logits" (B x M x M)."""
