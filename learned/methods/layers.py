@@ -68,8 +68,8 @@ class TemporalAdaptation(nn.Module):
 def hue_saturation_value(images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """HSV of RGB images (... x 3 x H x W in [0, 1]); hue in [0, 1)."""
     red, green, blue = images.unbind(-3)
-    brightest, _ = images.max(-3)
-    darkest, _ = images.min(-3)
+    brightest = images.amax(-3)
+    darkest = images.amin(-3)
     spread = brightest - darkest + 1e-6
     hue = torch.where(
         brightest == red,
