@@ -85,3 +85,14 @@ def test_the_final_table_counts_the_seeds_that_read_the_demo():
     assert "| 1 | 30.0" in table and table.count("| no |") == 1
     assert "- tar-mil, CL, RGB, step 0.005, 1500 iterations: 2 of 3 seeds read the demo." in table
     assert final_markdown([], floors) == "No run has a final score yet."
+
+
+def test_a_run_at_another_outer_learning_rate_is_its_own_cell():
+    from learned.reporting.factorial import cell_of, training_switches
+
+    base = {"method": "mlma-daml", "head": "F", "hue_bins": 32, "switches": [], "inner_step": 50.0,
+            "iterations": 1500, "outer_lr": 1e-3}
+    faster = {**base, "outer_lr": 3e-3}
+    assert training_switches(base) == [] and training_switches({k: v for k, v in base.items() if k != "outer_lr"}) == []
+    assert training_switches(faster) == ["outer learning rate 0.003"]
+    assert cell_of(base) != cell_of(faster)

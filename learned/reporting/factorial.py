@@ -184,7 +184,8 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
         _, _, p = mcnemar_exact(r["own"], r["swapped"])
         shown_input = "RGB + hue" if r["hue_bins"] else "RGB"
         label = r["label"] if r["data"] == main_data else f"{r['label']} (scored on {r['data']}, {len(r['own'])} pairs)"
-        lines.append(f"| {label} | {r['head']} | {shown_input} | {', '.join(r['designed'] + r.get('switches', [])) or 'none'} | "
+        switches = r["designed"] + r.get("switches", []) + training_switches(r)
+        lines.append(f"| {label} | {r['head']} | {shown_input} | {', '.join(switches) or 'none'} | "
                      f"{r['inner_step']:g} | {r['iterations']} | {r['seed']} | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
                      f"{swapped:.1f} | {own - swapped:+.1f} | {p:.2g} | {_heldout_cell(r.get('heldout'))} | "
                      f"{_diagnostics_cells(r.get('diagnostics'))} |")
@@ -262,10 +263,22 @@ def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = Non
 READS_DEMO_MARGIN = 15.0
 
 
+# The factorial config's outer learning rate (configs/factorial.yaml); a run at another one
+# says so beside its switches.
+FACTORIAL_OUTER_LR = 1e-3
+
+
+def training_switches(record: dict) -> list[str]:
+    """The training settings a run changes from the factorial config's, as switch names."""
+    outer_lr = record.get("outer_lr", FACTORIAL_OUTER_LR)
+    return [] if outer_lr == FACTORIAL_OUTER_LR else [f"outer learning rate {outer_lr:g}"]
+
+
 def cell_of(record: dict) -> tuple:
-    """What a run's row is, seeds aside: method, head, input, switches and inner step."""
-    return (record["method"], record["head"], record["hue_bins"], tuple(record.get("switches", [])),
-            record["inner_step"], record["iterations"])
+    """What a run's row is, seeds aside: method, head, input, switches (training's too), inner
+    step and iterations."""
+    return (record["method"], record["head"], record["hue_bins"],
+            tuple(record.get("switches", []) + training_switches(record)), record["inner_step"], record["iterations"])
 
 
 def final_markdown(records: list[dict], floors: list[dict]) -> str:
@@ -313,5 +326,5 @@ def _cell_name(record: dict) -> str:
     shown_input = "RGB + hue" if record["hue_bins"] else "RGB"
     designed = [f"designed: {', '.join(record['designed'])}"] if record.get("designed") else []
     parts = ([record["method"], record["head"], shown_input] + designed + record.get("switches", [])
-             + [f"step {record['inner_step']:g}", f"{record['iterations']} iterations"])
+             + training_switches(record) + [f"step {record['inner_step']:g}", f"{record['iterations']} iterations"])
     return ", ".join(parts)
