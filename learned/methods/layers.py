@@ -99,7 +99,9 @@ def hue_histogram(images: torch.Tensor, bins: int, saturation_floor: float = 0.0
     # fresh tensor of that size costs the allocator more than the arithmetic on it.
     distance = distance.abs_()
     distance = torch.minimum(distance, 1 - distance)  # not out=: vmap (the batched MAML core) has no rule for it
-    exponent = distance.square_().mul_(-0.5 / sigma**2).clamp_(min=HUE_EXPONENT_FLOOR)
+    # In-place operations with a vmap batching rule only (the batched MAML core runs this
+    # under vmap): x * x for the square, an out-of-place clamp.
+    exponent = distance.mul_(distance).mul_(-0.5 / sigma**2).clamp(min=HUE_EXPONENT_FLOOR)
     return exponent.exp_().mul_(weight.unsqueeze(-3))
 
 
