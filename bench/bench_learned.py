@@ -78,7 +78,7 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=3, help="timed iterations after one warm-up")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads(), help="torch threads")
     parser.add_argument("--checkpoint", type=Path, help="also time the adapt + predict of this MLMA-DAML++ run (default: none)")
-    parser.add_argument("--repeats", type=int, default=20, help="adapt + predict calls timed")
+    parser.add_argument("--repeats", type=int, default=100, help="adapt + predict calls timed")
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -94,16 +94,17 @@ def main() -> None:
         "reuse_freed_memory": allocator_tuned,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__},
     }
-    records = []  # one per method: meta-training throughput
-    for method in args.methods or method_names():
-        records.append({"method": method, **training_throughput(method, args.resolution, args.batch, args.iterations)})
-        print(records[-1], file=sys.stderr)
     metrics = {}
-    if args.checkpoint:
+    if args.checkpoint:  # first: the training runs below leave the heap many times larger
         predictor = make_goal_predictor("mlma-daml++", checkpoint=args.checkpoint)
         resolution = predictor.model.config.resolution
         metrics["adapt_and_predict"] = {"resolution": resolution,
                                         **adapt_predict_latency(predictor, resolution, args.repeats)}
+        print(metrics, file=sys.stderr)
+    records = []  # one per method: meta-training throughput
+    for method in args.methods or method_names():
+        records.append({"method": method, **training_throughput(method, args.resolution, args.batch, args.iterations)})
+        print(records[-1], file=sys.stderr)
     emit(bench_document("learned", settings, records, metrics=metrics), args.out)
 
 

@@ -6,8 +6,8 @@ first) with fresh pages from the kernel and gives them back on free, and it trim
 its heap once more than a few such blocks lie free there. An adaptation allocates hundreds of
 tensors of that size (a 32-bin hue histogram of a 64 px demo is 1.5 MiB), so each one
 page-faults its memory in again, which costs more than the arithmetic on it: a sixth to a
-fifth of the shipped MLMA-DAML++'s adapt + predict (bench/bench_learned.py: 23.4 against
-19.8 ms median, one thread). Raising both thresholds keeps
+fifth of the shipped MLMA-DAML++'s adapt + predict (23.4 against 19.8 ms median, one
+thread, measured back to back). Raising both thresholds keeps
 freed blocks in the heap for the next tensor; the process then holds on to its peak heap.
 """
 
