@@ -105,15 +105,14 @@ def policy_input(images: torch.Tensor, config: PolicyConfig) -> torch.Tensor:
     return add_coordinates(images)
 
 
-def recognition_loss(score, last_frame_features: torch.Tensor, support: SupportLabels | None,
+def recognition_loss(recognition: nn.Module, last_frame_features: torch.Tensor, support: SupportLabels | None,
                      grid_size: int) -> torch.Tensor:
-    """The demo's target as a recognition task: `score` (features -> one score per cell of
-    the feature map) on the demo's last frame, pooled to the M x M grid, against the target
-    bin's cell there by cross-entropy; zero where the cell is unknown."""
+    """The demo's target as a recognition task: `recognition` (a 1 x 1 conv to one score per
+    cell of the feature map) on the demo's last frame (1 x C x H x W), pooled to the M x M
+    grid, against the target bin's cell there by cross-entropy; zero where the cell is unknown."""
     if support is None or int(support.target_cell) < 0:
         return last_frame_features.new_zeros(())
-    side = last_frame_features.shape[-1]
-    grid = nn.functional.adaptive_avg_pool2d(score(last_frame_features).reshape(1, 1, side, side), grid_size)
+    grid = nn.functional.adaptive_avg_pool2d(recognition(last_frame_features), grid_size)
     return nn.functional.cross_entropy(grid.flatten(1), support.target_cell.reshape(1))
 
 

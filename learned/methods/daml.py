@@ -177,7 +177,7 @@ class Daml(MetaModel):
         """recognition_loss on the demo's last frame (zero without the recognition conv)."""
         if not hasattr(self, "recognition"):
             return demo.new_zeros(())
-        return recognition_loss(self.recognition_logits, self.features(demo[-1:]), support, self.config.grid_size)
+        return recognition_loss(self.recognition, self.features(demo[-1:]), support, self.config.grid_size)
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         features = self.features(query)

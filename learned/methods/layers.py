@@ -95,12 +95,12 @@ def hue_histogram(images: torch.Tensor, bins: int, saturation_floor: float = 0.0
     if images.requires_grad:
         distance = torch.minimum(distance.abs(), 1 - distance.abs())
         return weight.unsqueeze(-3) * torch.exp((-0.5 * (distance / sigma) ** 2).clamp(min=HUE_EXPONENT_FLOOR))
-    # The same values computed in place: the histogram is `bins` times the image, and each
-    # fresh tensor of that size costs the allocator more than the arithmetic on it.
+    # The same values computed in place where it is allowed: the histogram is `bins` times the
+    # image, and each fresh tensor of that size costs the allocator more than the arithmetic on
+    # it. Only in-place operations vmap has a batching rule for (the batched MAML core runs this
+    # under vmap): abs_, mul_ (x * x for the square), exp_; minimum and clamp out of place.
     distance = distance.abs_()
-    distance = torch.minimum(distance, 1 - distance)  # not out=: vmap (the batched MAML core) has no rule for it
-    # In-place operations with a vmap batching rule only (the batched MAML core runs this
-    # under vmap): x * x for the square, an out-of-place clamp.
+    distance = torch.minimum(distance, 1 - distance)
     exponent = distance.mul_(distance).mul_(-0.5 / sigma**2).clamp(min=HUE_EXPONENT_FLOOR)
     return exponent.exp_().mul_(weight.unsqueeze(-3))
 

@@ -96,7 +96,7 @@ class Mil(MetaModel):
         if not self.config.demo_recognition:
             return demo.new_zeros(())
         features = self.trunk(policy_input(demo[-1:], self.config))
-        return recognition_loss(lambda f: self.recognition(f).flatten(), features, support, self.config.grid_size)
+        return recognition_loss(self.recognition, features, support, self.config.grid_size)
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         features = self.trunk(policy_input(query, self.config))

@@ -101,7 +101,8 @@ class MlmaConfig(MethodConfig):
     # published). Where every unit of the first hidden layer has gone negative for every query
     # (measured: 0 of 100 alive in the F-only runs that stay at the constant), the head's output
     # is its last bias, no gradient reaches anything before it, and training cannot recover; a
-    # leaky unit keeps a gradient.
+    # leaky unit keeps a gradient (measured: that alone does not take those runs off the
+    # constant, docs/design.md).
     fcl_negative_slope: float = 0.0
     # The demo's target as an auxiliary task (off: as published), DAML's and MIL's switch: a
     # 1 x 1 conv scores the fused F_k of the demo's last frame against the target bin's cell
@@ -219,7 +220,7 @@ class MlmaDaml(MetaModel):
         if not self.config.demo_recognition:
             return demo.new_zeros(())
         fused = sum(self.alphas[k] * f for k, f in enumerate(self.head_features(demo[-1:])))
-        return recognition_loss(lambda f: self.recognition(f).flatten(), fused, support, self.config.grid_size)
+        return recognition_loss(self.recognition, fused, support, self.config.grid_size)
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         """query: B x 3 x R x R -> "position" (B x 3, metres) and/or "grid_logits" (B x M x M)."""

@@ -13,13 +13,12 @@ import torch
 
 from learned.data.task_data import TaskData, batch_from_pairs
 from learned.training.evaluation import swapped_pairs
-from learned.training.maml import InnerLoopConfig, call
-from learned.training.train import adapt_to_demo
+from learned.training.maml import InnerLoopConfig
+from learned.training.train import adapt_to_demo, predict_adapted
 
 
-def _output(model, phi, buffers, query, demo) -> tuple[str, np.ndarray]:
-    with torch.no_grad():
-        outputs = call(model, phi, buffers, query, demo=demo)
+def _output(model, phi, query, demo) -> tuple[str, np.ndarray]:
+    outputs = predict_adapted(model, phi, query, demo)
     if "grid_logits" in outputs:
         return "C", torch.softmax(outputs["grid_logits"].flatten(1), dim=1)[0].cpu().numpy()
     return "F", outputs["position"][0, :2].cpu().numpy()
@@ -42,11 +41,11 @@ def adaptation_diagnostics(model, data: TaskData, pairs: list[tuple[int, int]], 
         outputs = {}
         for index, name in enumerate(("own", "swapped")):
             demo = batch.support[index]
-            phi, buffers = adapt_to_demo(model, demo, batch.support_labels.task(index), inner, training=False)
-            head, outputs[name] = _output(model, phi, buffers, batch.query[:1], demo)
+            phi, _ = adapt_to_demo(model, demo, batch.support_labels.task(index), inner, training=False)
+            head, outputs[name] = _output(model, phi, batch.query[:1], demo)
             if name == "own":
                 theta = {k: v.detach() for k, v in dict(model.named_parameters()).items()}
-                _, outputs["theta"] = _output(model, theta, buffers, batch.query[:1], demo)
+                _, outputs["theta"] = _output(model, theta, batch.query[:1], demo)
         inner_step.append(_distance(head, outputs["own"], outputs["theta"]))
         demo_effect.append(_distance(head, outputs["own"], outputs["swapped"]))
         if head == "C":
