@@ -187,14 +187,18 @@ def test_train_colour_corrector_reads_a_config_file_under_its_options(tmp_path):
 
 def test_every_config_file_loads_and_names_its_command():
     from learned.training.colour_corrector import CorrectorTrainConfig
+    from learned.training.tuning import load_grid
 
     files = sorted(CONFIGS.glob("*.yaml"))
     assert [f.name for f in files] == ["colour_corrector.yaml", "daml.yaml", "factorial.yaml", "mil.yaml", "mlma_daml.yaml", "paper_gpu.yaml",
-                                       "shipped.yaml", "table.yaml", "tar_mil.yaml"]
+                                       "shipped.yaml", "table.yaml", "tar_mil.yaml", "tuning.yaml"]
     for path in files:
         header = [line for line in path.read_text().splitlines() if line.startswith("#")]
-        assert header and any(f"--config configs/{path.name}" in line or "table-runs" in line for line in header)
-        if path.name == "colour_corrector.yaml":
+        assert header and any(f"--config configs/{path.name}" in line or "table-runs" in line
+                              or f"--grid configs/{path.name}" in line for line in header)
+        if path.name == "tuning.yaml":  # a grid of cells, each a run config over factorial.yaml
+            assert load_grid(path).cells()
+        elif path.name == "colour_corrector.yaml":
             check_mapping(CorrectorTrainConfig, load_yaml(path))
         elif path.name != "factorial.yaml":  # the factorial's config names no method: each cell adds its own
             assert spec_from_mappings(load_yaml(path), where=(str(path),)).method in method_names()
@@ -319,7 +323,7 @@ def console_scripts():
 def test_every_console_script_is_listed():
     assert set(console_scripts()) == {"pick-to-bin", "make-demos", "eval-offline", "closed-loop-table", "meta-train",
                                       "meta-eval", "train-colour-corrector", "table-runs", "floor-battery",
-                                      "factorial-table"}
+                                      "factorial-table", "tune"}
 
 
 def option_lines_without_help(text: str) -> list[str]:

@@ -96,3 +96,30 @@ def test_a_run_at_another_outer_learning_rate_is_its_own_cell():
     assert training_switches(base) == [] and training_switches({k: v for k, v in base.items() if k != "outer_lr"}) == []
     assert training_switches(faster) == ["outer learning rate 0.003"]
     assert cell_of(base) != cell_of(faster)
+
+
+def test_the_diagnostics_count_the_f_heads_live_units_and_see_a_dead_head(tmp_path):
+    import torch
+
+    from learned.data.task_data import TaskData
+    from learned.methods.registry import build_model
+    from learned.reporting.diagnostics import adaptation_diagnostics
+    from learned.training.train import TrainConfig
+
+    data_path = tmp_path / "train.h5"
+    assert make_demos(["--split", "train", "--tasks", "2", "--scenes-per-task", "2", "--resolution", "32",
+                       "--out", str(data_path), "--workers", "1"]) == 0
+    data = TaskData.load(data_path)
+    model = build_model("mlma-daml", resolution=32, grid_size=data.grid_size, channels=8, fc_hidden=20)
+    inner = TrainConfig.for_method("mlma-daml").inner
+    pairs = data.pairs[:3]
+    result = adaptation_diagnostics(model, data, pairs, "human", inner)
+    assert result["head"] == "F" and result["units"] == 20 and 0 < result["live_units"] <= 20
+    with torch.no_grad():
+        model.fcl[0].bias.fill_(-1e3)  # every unit of the first hidden layer dead
+    dead = adaptation_diagnostics(model, data, pairs, "human", inner)
+    assert dead["live_units"] == 0 and dead["demo_effect"] == 0.0
+    # A grid head has no such count.
+    grid_model = build_model("daml", resolution=32, grid_size=data.grid_size, channels=8, head="CL")
+    assert "live_units" not in adaptation_diagnostics(grid_model, data, pairs, "human",
+                                                       TrainConfig.for_method("daml").inner)

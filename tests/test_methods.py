@@ -187,9 +187,9 @@ def test_table_runs_train_evaluate_and_gather_into_the_papers_tables(tiny_split,
 
 
 def test_table_runs_log_starts_each_command_on_its_own_line(tmp_path):
-    from learned.training.table_runs import _run
+    from learned.training.table_runs import run_logged
 
     log = tmp_path / "seed0.log"
     log.write_text("mlma-daml:  55%|#####     | 555/1000\r")  # a run killed mid progress bar
-    assert _run([[sys.executable, "-c", "pass"]], log) == 0
+    assert run_logged([[sys.executable, "-c", "pass"]], log) == 0
     assert log.read_bytes().split(b"\n")[-2].startswith(b"$ ")  # not joined to the bar by its "\r"

@@ -131,6 +131,9 @@ class MetaModel(nn.Module):
     # Whether the inner and outer losses can run under torch.func.vmap over tasks (no
     # data-dependent Python control flow): the batched MAML core (learned.training.maml).
     batches_tasks: bool = True
+    # The submodule whose first activation is the F head's first hidden layer (diagnostics
+    # count its live units); None for a method without fully connected F layers.
+    position_hidden: str | None = None
 
     def adapted_parameter_names(self) -> tuple[str, ...]:
         """Parameters the inner loop adapts; empty for methods without one."""

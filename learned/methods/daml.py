@@ -119,6 +119,8 @@ def is_adapted_policy_weight(name: str) -> bool:
 
 
 class Daml(MetaModel):
+    position_hidden = "hidden"
+
     def __init__(self, config: DamlConfig):
         super().__init__()
         self.config = config

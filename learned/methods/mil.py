@@ -56,6 +56,7 @@ class Mil(MetaModel):
     training_domain = "robot"
     needs_demo_actions = True
     batches_tasks = False  # the inner loss checks the demo's actions in Python
+    position_hidden = "hidden"
 
     def __init__(self, config: MilConfig):
         super().__init__()

@@ -135,6 +135,7 @@ class MlmaConfig(MethodConfig):
 
 class MlmaDaml(MetaModel):
     batches_tasks = False  # the inner loss reads the demo's noise level and colours in Python
+    position_hidden = "fcl"
 
     def __init__(self, config: MlmaConfig):
         super().__init__()

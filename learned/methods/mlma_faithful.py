@@ -62,6 +62,8 @@ def is_faithful_inner_weight(name: str) -> bool:
 
 
 class MlmaDamlFaithful(MetaModel):
+    position_hidden = "fcl"
+
     output_heads = ("F", "C")
 
     def __init__(self, config: MlmaFaithfulConfig):

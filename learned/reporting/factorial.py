@@ -134,13 +134,15 @@ def _heldout_floor(floor: dict, floors: list[dict], heldout_data: set) -> str:
 
 
 def _diagnostics_cells(diagnostics: dict | None) -> str:
-    """The diagnostics' three cells: TV distance (grid head) or metres (F head)."""
+    """The diagnostics' four cells: TV distance (grid head) or metres (F head), the same cell
+    when swapped (grid head), the F head's live first-layer units (F heads, when recorded)."""
     if not diagnostics:
-        return " | | "
+        return " | | | "
     unit = "" if diagnostics["head"] == "C" else " m"
     same = diagnostics.get("same_cell_when_swapped")
+    live = f"{diagnostics['live_units']} / {diagnostics['units']}" if "live_units" in diagnostics else ""
     return (f"{diagnostics['inner_step']:.3f}{unit} | {diagnostics['demo_effect']:.3f}{unit} | "
-            + (f"{100 * same:.0f}%" if same is not None else ""))
+            + (f"{100 * same:.0f}%" if same is not None else "") + f" | {live}")
 
 
 def _main_data(records: list[dict]) -> str | None:
@@ -164,20 +166,21 @@ def factorial_markdown(records: list[dict], floors: list[dict]) -> str:
     pairs = len(next(r for r in records if r["data"] == main_data)["own"])
     lines.append(f"Scored on {main_data} ({pairs} pairs; validation only) unless a row names its split. "
                  "Own demo / swapped demo, % success of the main head (C if the row has one, else F); gap = own - swapped; "
-                 "p: McNemar's exact test of own against swapped on the same pairs. The last three columns "
+                 "p: McNemar's exact test of own against swapped on the same pairs. The last four columns "
                  "(learned.reporting.diagnostics, on 64 of the pairs): how far the inner step moves the output from "
                  "theta's, how far another task's demo moves the adapted output (total variation of the cell "
-                 "distribution for C, metres for F), and how often the chosen cell stays the same with another task's demo.")
+                 "distribution for C, metres for F), how often the chosen cell stays the same with another task's demo, "
+                 "and how many units of the F head's first hidden layer are live (positive for at least one query).")
     lines.append("")
     lines.append("| row | head | input | designed parts and switches | inner step | iterations | seed | own | swapped | gap | "
-                 "p (own vs swapped) | held-out hues: own / swapped | inner-step change | swapped-demo change | same cell swapped |")
-    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+                 "p (own vs swapped) | held-out hues: own / swapped | inner-step change | swapped-demo change | same cell swapped | live F units |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in floor_rows:
         own = 100.0 * f["own"][0] / f["own"][1]
         swapped = 100.0 * f["swapped"][0] / f["swapped"][1]
         low, high = wilson_interval(*f["own"])
         lines.append(f"| floor: {f['predictor']} | | | | | | | {own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | "
-                     f"{swapped:.1f} | {own - swapped:+.1f} | | {_heldout_floor(f, floors, heldout_data)} | | | |")
+                     f"{swapped:.1f} | {own - swapped:+.1f} | | {_heldout_floor(f, floors, heldout_data)} | | | | |")
     for r in records:
         own, swapped = rate(r["own"]), rate(r["swapped"])
         low, high = wilson_interval(r["own"].count("1"), len(r["own"]))

@@ -125,7 +125,9 @@ def eval_commands(row: TableRow, seed: int, args) -> list[list[str]]:
     return commands
 
 
-def _run(commands: list[list[str]], log: Path) -> int:
+def run_logged(commands: list[list[str]], log: Path) -> int:
+    """Runs `commands` in turn, one thread each, appending their output to `log`; the first
+    non-zero exit code, or 0."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("a") as stream:
@@ -169,7 +171,7 @@ def run_one(plan: TablePlan, row: TableRow, seed: int) -> int:
     if directory.is_dir() and not (directory / "config.json").is_file():
         shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
     log = directory.parent / f"seed{seed}.log"
-    code = 0 if finished(directory) else _run([train_command(row, seed, plan)], log)
+    code = 0 if finished(directory) else run_logged([train_command(row, seed, plan)], log)
     if code == 0:
         evaluations = eval_commands(row, seed, plan)
         # A record copied back without weights counts as done while its evaluations are current.
@@ -178,7 +180,7 @@ def run_one(plan: TablePlan, row: TableRow, seed: int) -> int:
                   "evaluate (a record copied without weights?); delete it to train it again",
                   file=sys.stderr, flush=True)
             return 1
-        code = _run(evaluations, log)
+        code = run_logged(evaluations, log)
     print(f"{row.label} seed {seed}: {'done' if code == 0 else f'failed ({code}), see the log'}", flush=True)
     return code
 
