@@ -26,6 +26,8 @@ SUMMARIES = {
     "train-colour-corrector": "trains the demo colour corrector that the MLMA methods apply to cast demos",
     "table-runs": "trains and scores every row of Tables I-III for each seed (resumable)",
     "floor-battery": "the nothing-learned battery on split files, own and swapped demos, into one record and its tables",
+    "factorial-table": "scored factorial runs gathered into one record, its table, paired tests and learning curves",
+    "tune": "the factorial's tuning sweep: every method's grid of short runs, scored on validation (resumable), and its choice",
 }
 
 

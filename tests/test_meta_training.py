@@ -183,3 +183,30 @@ def test_meta_eval_reads_an_eval_config_file_and_options_override_it(tiny_train,
     error = capsys.readouterr().err.strip().splitlines()
     assert error == [f"meta-eval: error: {config}: limmit: unknown field (known: limit, stride, domain, swap_demos, "
                      "swap_seed, device)"]
+
+
+def test_a_run_directory_being_trained_is_refused_to_a_second_process(tiny_train, tmp_path, capsys):
+    import subprocess
+    import sys
+
+    run = tmp_path / "run"
+    _train(tiny_train, run, 2)
+    # Another process holds the run's lock, as a meta-train still training it would.
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import fcntl, sys, time; h = open(sys.argv[1], 'a+'); fcntl.flock(h, fcntl.LOCK_EX); "
+        "h.truncate(0); h.write('4242\\n'); h.flush(); print('held', flush=True); time.sleep(60)"), str(run / ".lock")],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        before = (run / "training_state.json").read_text()
+        capsys.readouterr()
+        assert train_main(["--out", str(run), "--resume", "--iterations", "4"]) == 2
+        err = capsys.readouterr().err
+        assert "is being trained by another process (pid 4242)" in err and err.count("\n") == 1
+        assert (run / "training_state.json").read_text() == before  # nothing written
+    finally:
+        holder.kill()
+        holder.wait()
+    # Once it is gone the run resumes.
+    assert train_main(["--out", str(run), "--resume", "--iterations", "4"]) == 0
+    assert json.loads((run / "training_state.json").read_text())["step"] == 4

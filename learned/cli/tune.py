@@ -25,8 +25,9 @@ DEFAULT_GRID = Path(__file__).resolve().parents[2] / "configs" / "tuning.yaml"
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tune", description=__doc__, formatter_class=HelpFormatter)
-    parser.add_argument("--grid", type=Path, default=DEFAULT_GRID, metavar="FILE.yaml",
-                        help="the sweep: each method's frozen options, axis and values, the outer learning rates")
+    parser.add_argument("--grid", type=Path, metavar="FILE.yaml",
+                        help="the sweep: each method's frozen options, axis and values, the outer learning rates "
+                             "(default: configs/tuning.yaml of the checkout the package runs from)")
     parser.add_argument("--methods", nargs="*", help="only these methods of the grid (default: all)")
     parser.add_argument("--list", action="store_true", help="print the cells (and, with --runs, their state) and exit")
     runs = parser.add_argument_group("running the sweep")
@@ -64,6 +65,8 @@ def main(argv=None) -> int:
         from learned.reporting.markdown import write_between_markers
         from learned.training.tuning import load_grid, run_tuning
 
+        if args.grid is None:
+            args.grid = DEFAULT_GRID
         if args.jobs < 1:
             raise UserError(f"--jobs must be at least 1, got {args.jobs}")
         code = 0

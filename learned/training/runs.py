@@ -3,7 +3,9 @@ TensorBoard), how to read one back, and the meta-training loop that writes it.""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import json
 import os
 import sys
@@ -217,25 +219,62 @@ def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool
     return report
 
 
+LOCK_FILE = ".lock"
+
+
+@contextlib.contextmanager
+def run_lock(out: Path):
+    """Holds RUN/.lock (an advisory lock the kernel drops when the process ends) while a run
+    trains, so that a second process on the same directory is refused instead of writing
+    over the first one's checkpoints."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / LOCK_FILE, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            raise UserError(f"{out} is being trained by another process (pid {holder}); "
+                            "wait for it to finish or stop it") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        try:
+            yield
+        finally:
+            handle.truncate(0)
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
 def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None = None,
               data: TaskData | None = None) -> None:
-    """Meta-trains spec's method into `out`: checkpoints every `save_every` iterations (and
-    RUN/best by validation success), TensorBoard curves in out/tensorboard, a progress bar.
-    With `resume`, continues exactly where the run in `out` stopped. `device` (default:
-    spec.device) is where it trains.
+    """Meta-trains spec's method into `out` (refused while another process trains it):
+    checkpoints every `save_every` iterations (and RUN/best by validation success),
+    TensorBoard curves in out/tensorboard, a progress bar. With `resume`, continues exactly
+    where the run in `out` stopped. `device` (default: spec.device) is where it trains.
 
     Launched by torchrun with several ranks (learned.training.distributed), each rank computes
-    its share of every meta-batch's tasks and rank 0 alone writes. With
+    its share of every meta-batch's tasks and rank 0 alone writes (and holds the lock). With
     `spec.train.loader_workers` > 0 the batches stream from the HDF5 files
     (learned.data.streaming) instead of a split held in memory."""
+    out = Path(out)
+    if not resume:
+        check_new_run_directory(out)
+    if distributed.launched_world().is_main:
+        with run_lock(out):
+            _train_run(spec, out, resume, device, data)
+    else:
+        _train_run(spec, out, resume, device, data)
+
+
+def _train_run(spec: RunSpec, out: Path, resume: bool, device: str | None, data: TaskData | None) -> None:
+    """train_run's body, under its lock."""
     from tqdm import tqdm
 
-    out = Path(out)
     world = distributed.launched_world()
     train_config = spec.train
     distributed.check_divides(train_config.batch, world.size)
-    if not resume:
-        check_new_run_directory(out)
     streaming = train_config.loader_workers > 0
     if streaming:
         data = EpisodeIndex.load_all(spec.data)
