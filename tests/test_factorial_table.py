@@ -119,7 +119,11 @@ def test_the_diagnostics_count_the_f_heads_live_units_and_see_a_dead_head(tmp_pa
         model.fcl[0].bias.fill_(-1e3)  # every unit of the first hidden layer dead
     dead = adaptation_diagnostics(model, data, pairs, "human", inner)
     assert dead["live_units"] == 0 and dead["demo_effect"] == 0.0
-    # A grid head has no such count.
+    # A grid head has no such count; beside an F head (MLMA-DAML++) it has.
     grid_model = build_model("daml", resolution=32, grid_size=data.grid_size, channels=8, head="CL")
     assert "live_units" not in adaptation_diagnostics(grid_model, data, pairs, "human",
                                                        TrainConfig.for_method("daml").inner)
+    both = build_model("mlma-daml++", resolution=32, grid_size=data.grid_size, channels=8, fc_hidden=20)
+    assert adaptation_diagnostics(both, data, pairs, "human", inner)["units"] == 20
+    grid_only = build_model("mlma-daml++c", resolution=32, grid_size=data.grid_size, channels=8)
+    assert "live_units" not in adaptation_diagnostics(grid_only, data, pairs, "human", inner)

@@ -210,3 +210,18 @@ def test_a_run_directory_being_trained_is_refused_to_a_second_process(tiny_train
     # Once it is gone the run resumes.
     assert train_main(["--out", str(run), "--resume", "--iterations", "4"]) == 0
     assert json.loads((run / "training_state.json").read_text())["step"] == 4
+
+
+def test_a_new_run_that_fails_leaves_no_lock_and_can_be_retried(tiny_train, tmp_path, capsys):
+    from learned.training.runs import LOCK_FILE, check_new_run_directory
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / LOCK_FILE).write_text("")  # rank 0 of a torchrun launch may hold it before the others check
+    check_new_run_directory(run)
+    # MIL validated on human demos is refused after the lock is taken: nothing stays behind.
+    assert train_main(["--method", "mil", "--data", str(tiny_train), "--val", str(tiny_train), "--out", str(run),
+                       "--iterations", "2", "--batch", "2", "--channels", "8"]) == 2
+    assert "robot demo" in capsys.readouterr().err
+    assert not (run / LOCK_FILE).exists()
+    _train(tiny_train, run, 2)  # the same directory, a new run

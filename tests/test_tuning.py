@@ -119,3 +119,36 @@ def test_the_choice_is_the_best_own_score_among_cells_that_read_the_demo():
     assert choose([memoriser, reader])["m"] is reader  # 90% own but the same with another demo
     assert choose([memoriser, reader, better_reader])["m"] is better_reader  # both read it: the better own score
     assert choose([memoriser, cell(4, 6, 4)])["m"]["tuning"]["value"] == 4  # none reads it: the largest gap
+
+
+def test_duplicate_cells_are_refused_and_an_integer_axis_stays_an_integer(tmp_path):
+    grid = _grid(tmp_path, "  daml:\n    axis: inner_lr\n    values: [0.1, 0.1]\n")
+    with pytest.raises(UserError, match="lists a value twice"):
+        load_grid(grid)
+    grid = _grid(tmp_path, "  daml:\n    axis: fc_hidden\n    values: [50, 100]\n")
+    cells = load_grid(grid).cells()
+    assert [c.value for c in cells] == [50, 100] and cells[0].name == "fc_hidden50_lr0.001"
+
+
+def test_a_run_of_an_edited_grid_an_interrupted_cell_and_a_foreign_record(tmp_path, capsys, tiny_split):
+    grid = _grid(tmp_path, "  daml:\n    options: [head=CL]\n    axis: inner_lr\n    values: [0.005]\n")
+    runs = tmp_path / "runs"
+    argv = ["--grid", str(grid), "--runs", str(runs), "--train", str(tiny_split), "--val", str(tiny_split)]
+    # A cell stopped before its first checkpoint (a directory without config.json) starts again.
+    (runs / "daml/step0.005_lr0.001/tensorboard").mkdir(parents=True)
+    assert tune(argv) == 0
+    assert (runs / "daml/step0.005_lr0.001/eval_swapped.json").is_file()
+    assert not (runs / "daml/step0.005_lr0.001/.lock").read_text()  # released: no pid left behind
+    # The grid edited afterwards: its old run is not taken for the new cell.
+    grid.write_text(grid.read_text().replace("iterations: 2", "iterations: 3"))
+    capsys.readouterr()
+    assert tune(argv) == 2
+    err = capsys.readouterr().err
+    assert "train.iterations = 2 where the grid gives 3" in err and err.count("\n") == 1
+    # A record of another kind is neither read as nor merged into a tuning record.
+    foreign = tmp_path / "factorial.jsonl"
+    foreign.write_text('{"label": "x", "seed": 0, "method": "daml"}\n')
+    assert tune(["--record", str(foreign)]) == 2
+    assert "not a tuning record" in capsys.readouterr().err
+    assert tune(["--grid", str(grid), "--runs", str(runs)]) == 2
+    assert "nothing to do with --runs" in capsys.readouterr().err

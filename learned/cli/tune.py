@@ -45,15 +45,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _plan(args, grid):
+def _plan(args, grid, training: bool):
     from learned.training.tuning import TuningPlan
 
-    if args.val is None:
-        raise UserError("--val is required with --runs (the split the cells are scored on)")
-    for path in [*(args.train or []), args.val, *([args.val_robot] if args.val_robot else [])]:
-        if not path.is_file():
-            raise UserError(f"{path}: no such split file")
+    if training:
+        if args.val is None:
+            raise UserError("--val is required with --train (the split the cells are scored on)")
+        for path in [*args.train, args.val, *([args.val_robot] if args.val_robot else [])]:
+            if not path.is_file():
+                raise UserError(f"{path}: no such split file")
     return TuningPlan(grid, args.runs, list(args.train or []), args.val, args.val_robot)
+
+
+def _read_record(path: Path) -> list[dict]:
+    from learned.reporting.factorial import read_records
+
+    try:
+        records = read_records(path)
+    except ValueError as error:
+        raise UserError(f"{path}: not a JSONL record ({error})") from None
+    if any("tuning" not in r for r in records):
+        raise UserError(f"{path}: not a tuning record (a row without its cell's 'tuning' settings)")
+    return records
 
 
 def main(argv=None) -> int:
@@ -61,9 +74,9 @@ def main(argv=None) -> int:
 
     def body() -> int:
         from learned.reporting import tuning as report
-        from learned.reporting.factorial import read_records, write_records
+        from learned.reporting.factorial import write_records
         from learned.reporting.markdown import write_between_markers
-        from learned.training.tuning import load_grid, run_tuning
+        from learned.training.tuning import EVALUATIONS, load_grid, run_tuning
 
         if args.grid is None:
             args.grid = DEFAULT_GRID
@@ -81,20 +94,25 @@ def main(argv=None) -> int:
                 for cell in grid.cells(args.methods):
                     state = ""
                     if args.runs is not None:
-                        done = (args.runs / cell.grid.method / cell.name / "eval_swapped.json").is_file()
+                        directory = args.runs / cell.grid.method / cell.name
+                        done = all((directory / name).is_file() for name, _ in EVALUATIONS)
                         state = "  scored" if done else "  not scored"
                     print(f"{cell.grid.method:22s} {cell.name}{state}")
                 return 0
+            if not args.train and args.record is None:
+                raise UserError("nothing to do with --runs: give --train to train the cells, --record to record "
+                                "their scores, or --list")
             if args.train:
-                code = run_tuning(_plan(args, grid), args.methods, args.jobs)
+                code = run_tuning(_plan(args, grid, training=True), args.methods, args.jobs)
             if args.record is not None:
-                records = report.cell_records(_plan(args, grid), args.methods)
-                write_records(args.record, records)
-                records = read_records(args.record)
+                if args.record.is_file():
+                    _read_record(args.record)  # a file of another kind is not merged into
+                write_records(args.record, report.cell_records(_plan(args, grid, training=False), args.methods))
+                records = _read_record(args.record)
         elif args.record is not None:
             if not args.record.is_file():
                 raise UserError(f"{args.record}: no such record (run the sweep with --runs and --record first)")
-            records = read_records(args.record)
+            records = _read_record(args.record)
         else:
             raise UserError("nothing to do: give --list, --runs (with --train to train) or --record")
         if records is not None:

@@ -27,7 +27,10 @@ def cell_records(plan: TuningPlan, methods: list[str] | None = None) -> list[dic
         documents = [directory / name for name, _ in EVALUATIONS]
         if not all(path.is_file() for path in documents):
             continue
-        own, swapped = (json.loads(path.read_text()) for path in documents)
+        try:
+            own, swapped = (json.loads(path.read_text()) for path in documents)
+        except ValueError:
+            continue  # an evaluation being written: not scored yet
         record = run_record(directory, own, swapped, label=f"tune/{cell.grid.method}/{cell.name}")
         record["tuning"] = {"axis": cell.grid.axis, "value": cell.value, "outer_lr": cell.outer_lr}
         head = record["main_head"]
@@ -49,12 +52,15 @@ def default_cell(method: str, axis: str) -> tuple[float, float]:
 def choose(records: list[dict]) -> dict[str, dict]:
     """Each method's chosen cell, by the factorial's criterion read on validation: the best
     own-demo success among the cells whose own - swapped gap is at least READS_DEMO_MARGIN
-    points; when no cell has such a gap, the largest gap (then the better own score). A cell
-    that scores as well with another task's demo has learned the training scenes, not the demo."""
+    points (a tie: the larger gap); when no cell has such a gap, the largest gap (a tie: the
+    better own score). A cell that scores as well with another task's demo has learned the
+    training scenes, not the demo. Cells still tied: the smallest value, then the smallest
+    outer learning rate."""
     chosen: dict[str, tuple] = {}
-    for record in records:
+    for record in sorted(records, key=lambda r: (r["tuning"]["value"], r["tuning"]["outer_lr"])):
         own, gap = rate(record["own"]), rate(record["own"]) - rate(record["swapped"])
-        key = (gap >= READS_DEMO_MARGIN, own if gap >= READS_DEMO_MARGIN else gap, own)
+        reads = gap >= READS_DEMO_MARGIN
+        key = (reads, own, gap) if reads else (reads, gap, own)
         if record["method"] not in chosen or key > chosen[record["method"]][0]:
             chosen[record["method"]] = (key, record)
     return {method: record for method, (_, record) in chosen.items()}
@@ -75,7 +81,8 @@ def tuning_markdown(records: list[dict]) -> str:
              "(final weights of a short run). **Bold**: the method's choice (the best own-demo score among "
              f"the cells whose own - swapped gap is at least {READS_DEMO_MARGIN:g} points; without one, the largest gap); "
              "*italic*: the cell the factorial trains with. p: McNemar's exact test of the two "
-             "cells' own-demo successes on the same pairs.", ""]
+             "cells' own-demo successes on the same pairs, descriptive only: the choice is the best of the "
+             "method's cells on these pairs, so the p-value is optimistic.", ""]
     for method in methods:
         rows = [r for r in records if r["method"] == method]
         axis = rows[0]["tuning"]["axis"]

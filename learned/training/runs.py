@@ -139,9 +139,10 @@ def resume_spec(out: Path, iterations: int | None = None) -> RunSpec:
 
 
 def check_new_run_directory(out: Path) -> None:
-    """A new run needs an empty or missing directory (ValueError otherwise)."""
+    """A new run needs an empty or missing directory (its lock file aside: rank 0 of a torchrun
+    launch may already hold it); a UserError otherwise."""
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and any(path.name != LOCK_FILE for path in out.iterdir()):
         raise UserError(f"{out} is not empty; use --resume or another --out")
 
 
@@ -222,20 +223,51 @@ def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool
 LOCK_FILE = ".lock"
 
 
-@contextlib.contextmanager
-def run_lock(out: Path):
-    """Holds RUN/.lock (an advisory lock the kernel drops when the process ends) while a run
-    trains, so that a second process on the same directory is refused instead of writing
-    over the first one's checkpoints."""
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / LOCK_FILE, "a+") as handle:
+def _try_lock(out: Path):
+    """RUN/.lock opened and locked (non-blocking), or None while another process holds it.
+    A lock on a file that was replaced or removed meanwhile is not the run's: tried again."""
+    for _ in range(3):
+        handle = open(out / LOCK_FILE, "a+")
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             handle.seek(0)
             holder = handle.read().strip() or "unknown"
-            raise UserError(f"{out} is being trained by another process (pid {holder}); "
-                            "wait for it to finish or stop it") from None
+            handle.close()
+            return None, holder
+        try:
+            same = os.fstat(handle.fileno()).st_ino == os.stat(out / LOCK_FILE).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return handle, None
+        handle.close()
+    raise UserError(f"{out / LOCK_FILE} keeps being replaced; is another process removing the run?")
+
+
+def run_is_locked(out: Path) -> bool:
+    """Whether a process holds RUN/.lock, i.e. is training that run now."""
+    if not (Path(out) / LOCK_FILE).is_file():
+        return False
+    handle, _ = _try_lock(Path(out))
+    if handle is None:
+        return True
+    handle.close()
+    return False
+
+
+@contextlib.contextmanager
+def run_lock(out: Path):
+    """Holds RUN/.lock (an advisory lock the kernel drops when the process ends) while a run
+    trains, so that a second process on the same directory is refused instead of writing
+    over the first one's checkpoints. A run that stops before its first checkpoint leaves no
+    lock file behind."""
+    out.mkdir(parents=True, exist_ok=True)
+    handle, holder = _try_lock(out)
+    if handle is None:
+        raise UserError(f"{out} is being trained by another process (pid {holder}); "
+                        "wait for it to finish or stop it")
+    with handle:
         handle.seek(0)
         handle.truncate()
         handle.write(f"{os.getpid()}\n")
@@ -244,6 +276,8 @@ def run_lock(out: Path):
             yield
         finally:
             handle.truncate(0)
+            if not (out / "config.json").is_file():
+                (out / LOCK_FILE).unlink(missing_ok=True)
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 

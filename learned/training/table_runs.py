@@ -23,6 +23,7 @@ from pathlib import Path
 
 from learned.reporting.results import checkpoint_evaluation
 from learned.training.checkpoint import WEIGHTS_FILE
+from learned.training.runs import run_is_locked
 from perception.errors import UserError
 
 SEEDS = (0, 1, 2)
@@ -168,7 +169,7 @@ def rows_named(labels: list[str] | None) -> list[TableRow]:
 def run_one(plan: TablePlan, row: TableRow, seed: int) -> int:
     """Trains (or resumes) one run, then scores its final weights; 0 when both succeeded."""
     directory = run_directory(plan.runs, row, seed)
-    if directory.is_dir() and not (directory / "config.json").is_file():
+    if directory.is_dir() and not (directory / "config.json").is_file() and not run_is_locked(directory):
         shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
     log = directory.parent / f"seed{seed}.log"
     code = 0 if finished(directory) else run_logged([train_command(row, seed, plan)], log)

@@ -16,13 +16,15 @@ then reads each method's choice from the scores.
 from __future__ import annotations
 
 import dataclasses
+import json
+import shutil
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from learned.config import ConfigError, load_yaml
 from learned.methods.registry import method_entry, method_names
-from learned.training.runs import model_options, spec_from_mappings
+from learned.training.runs import model_options, run_is_locked, spec_from_mappings
 from learned.training.table_runs import evaluated_checkpoint, finished, run_logged
 from perception.errors import UserError
 
@@ -64,10 +66,18 @@ class TuningGrid:
                 for value in grid.values for lr in self.outer_lr]
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _numbers(value, where: str) -> tuple[float, ...]:
-    if not isinstance(value, list) or not value or not all(isinstance(v, (int, float)) and v > 0 for v in value):
-        raise UserError(f"{where}: expected a non-empty list of positive numbers, got {value!r}")
-    return tuple(float(v) for v in value)
+    """A non-empty list of positive numbers, integers kept as integers (an integer field's axis)."""
+    if not isinstance(value, list) or not value or not all(_is_number(v) and v > 0 for v in value):
+        raise UserError(f"{where}: expected a non-empty list of positive numbers, got {value!r} "
+                        "(YAML reads 1e-3 as text: write 1.0e-3)")
+    if len(set(value)) != len(value):
+        raise UserError(f"{where}: {value!r} lists a value twice")
+    return tuple(value)
 
 
 def load_grid(path: Path) -> TuningGrid:
@@ -76,15 +86,19 @@ def load_grid(path: Path) -> TuningGrid:
     try:
         mapping = load_yaml(path)
     except (OSError, ConfigError) as error:
-        raise UserError(f"{path}: {error}") from None
+        raise UserError(str(error) if str(path) in str(error) else f"{path}: {error}") from None
     known = {"train_config", "iterations", "seed", "outer_lr", "methods"}
     if not isinstance(mapping, dict) or set(mapping) - known or "methods" not in mapping:
         raise UserError(f"{path}: expected a mapping of {sorted(known)} (with 'methods')")
     iterations, seed = mapping.get("iterations", 500), mapping.get("seed", 0)
-    if not isinstance(iterations, int) or iterations < 1 or not isinstance(seed, int):
+    if not (isinstance(iterations, int) and not isinstance(iterations, bool) and iterations >= 1
+            and isinstance(seed, int) and not isinstance(seed, bool)):
         raise UserError(f"{path}: iterations must be a positive integer and seed an integer")
-    outer = _numbers(mapping.get("outer_lr", [1e-3]), f"{path}: outer_lr")
-    train_config = (path.parent / mapping.get("train_config", "factorial.yaml")).resolve()
+    outer = tuple(float(v) for v in _numbers(mapping.get("outer_lr", [1e-3]), f"{path}: outer_lr"))
+    train_config = mapping.get("train_config", "factorial.yaml")
+    if not isinstance(train_config, str) or not train_config:
+        raise UserError(f"{path}: train_config: expected a file name, got {train_config!r}")
+    train_config = (path.parent / train_config).resolve()
     if not train_config.is_file():
         raise UserError(f"{path}: train_config {train_config} is not a file")
     grids = []
@@ -99,16 +113,24 @@ def load_grid(path: Path) -> TuningGrid:
             raise UserError(f"{where}: expected options, axis, values and optionally robot_demos")
         axis = entry.get("axis", INNER_LR)
         fields = {f.name for f in dataclasses.fields(method_entry(method).config_type)}
-        if axis != INNER_LR and axis not in fields:
+        if not isinstance(axis, str) or (axis != INNER_LR and axis not in fields):
             raise UserError(f"{where}: axis '{axis}' is neither {INNER_LR} nor a field of {method}'s config")
         options = entry.get("options") or []
         if not isinstance(options, list) or not all(isinstance(o, str) for o in options):
             raise UserError(f"{where}: options: expected a list of FIELD=VALUE strings")
-        grids.append(MethodGrid(method, tuple(options), axis, _numbers(entry.get("values"), f"{where}.values"),
-                                bool(entry.get("robot_demos", False))))
+        values = _numbers(entry.get("values"), f"{where}.values")
+        if axis == INNER_LR:
+            values = tuple(float(v) for v in values)
+        grids.append(MethodGrid(method, tuple(options), axis, values, bool(entry.get("robot_demos", False))))
     grid = TuningGrid(train_config, iterations, seed, outer, tuple(grids))
+    names: dict[str, Cell] = {}
     for cell in grid.cells():
         check_cell(grid, cell)  # a switch the method cannot use fails here, before any training
+        key = f"{cell.grid.method}/{cell.name}"
+        if key in names:  # values that print alike would share a run directory
+            raise UserError(f"{path}: cells {names[key].value!r} and {cell.value!r} of {cell.grid.method} "
+                            f"both name the run {key}")
+        names[key] = cell
     return grid
 
 
@@ -139,7 +161,7 @@ class TuningPlan:
     grid: TuningGrid
     runs: Path
     train: list[Path]
-    val: Path
+    val: Path | None = None  # needed to train and score; reading the scores back needs neither
     val_robot: Path | None = None
 
     def directory(self, cell: Cell) -> Path:
@@ -150,7 +172,31 @@ class TuningPlan:
             if self.val_robot is None:
                 raise UserError(f"{cell.grid.method} validates on robot demos: pass --val-robot")
             return self.val_robot
+        if self.val is None:
+            raise UserError("--val is required to train and score the cells")
         return self.val
+
+
+def check_run_matches(plan: TuningPlan, cell: Cell) -> None:
+    """A cell's existing run must be the one the grid describes now (a grid edited after
+    the run started would otherwise have the old run skipped as done and recorded as new)."""
+    config_path = plan.directory(cell) / "config.json"
+    if not config_path.is_file():
+        return
+    config = json.loads(config_path.read_text())
+    mapping = cell_mapping(plan.grid, cell)
+    expected = {"method": mapping["method"], "train.iterations": plan.grid.iterations, "train.seed": plan.grid.seed,
+                "train.outer_lr": cell.outer_lr,
+                **{f"model.{k}": v for k, v in mapping["model"].items()}}
+    if cell.grid.axis == INNER_LR:
+        expected["train.inner.step_size"] = cell.value
+    for key, value in expected.items():
+        found = config
+        for part in key.split("."):
+            found = found.get(part) if isinstance(found, dict) else None
+        if found != value:
+            raise UserError(f"{plan.directory(cell)}: its run has {key} = {found!r} where the grid gives {value!r} "
+                            "(remove the run, or use another --runs)")
 
 
 def train_command(plan: TuningPlan, cell: Cell) -> list[str]:
@@ -174,16 +220,26 @@ def eval_commands(plan: TuningPlan, cell: Cell) -> list[list[str]]:
     commands = []
     for name, extra in EVALUATIONS:
         out = directory / name
-        if out.is_file() and evaluated_checkpoint(out) == directory.resolve():
-            continue
+        if (out.is_file() and evaluated_checkpoint(out) == directory.resolve()
+                and evaluated_data(out) == plan.validation(cell).resolve()):
+            continue  # scored, on this split: an evaluation of another split is done again
         commands.append([sys.executable, "-m", "learned.cli.meta_eval", "--checkpoint", str(directory),
                          "--data", str(plan.validation(cell)), "--json", str(out), *extra])
     return commands
 
 
+def evaluated_data(eval_json: Path) -> Path | None:
+    try:
+        return Path(json.loads(eval_json.read_text())["settings"]["data"]).resolve()
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # unreadable: evaluate again
+
+
 def run_cell(plan: TuningPlan, cell: Cell) -> int:
     directory = plan.directory(cell)
     log = directory.parent / f"{cell.name}.log"
+    if directory.is_dir() and not (directory / "config.json").is_file() and not run_is_locked(directory):
+        shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
     code = 0 if finished(directory) else run_logged([train_command(plan, cell)], log)
     if code == 0:
         code = run_logged(eval_commands(plan, cell), log)
@@ -195,8 +251,9 @@ def run_tuning(plan: TuningPlan, methods: list[str] | None = None, jobs: int = 2
     """Every cell of the grid, `jobs` at a time; a finished cell is skipped, an interrupted one
     resumed; 0 when all succeeded."""
     cells = plan.grid.cells(methods)
-    for cell in cells:
-        plan.validation(cell)  # a missing --val-robot fails before anything runs
+    for cell in cells:  # before anything runs: a missing split, a run of another grid
+        plan.validation(cell)
+        check_run_matches(plan, cell)
     with ThreadPoolExecutor(jobs) as pool:
         codes = list(pool.map(lambda cell: run_cell(plan, cell), cells))
     return 0 if not any(codes) else 1
