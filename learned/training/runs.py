@@ -3,9 +3,7 @@ TensorBoard), how to read one back, and the meta-training loop that writes it.""
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import fcntl
 import json
 import os
 import sys
@@ -34,6 +32,7 @@ from learned.training.evaluation import SUPPORT_DOMAIN, EvalConfig, spread_pairs
 from learned.training.train import (TrainConfig, check_finite, evaluate_pairs, pick_device, selection_score,
                                     summary_writer)
 from perception.errors import UserError
+from perception.file_lock import held_lock, is_locked
 
 
 def load_run(directory: Path) -> tuple[MetaModel, TrainConfig, dict]:
@@ -223,62 +222,20 @@ def check_spec(spec: RunSpec, world: distributed.World | None = None, step: bool
 LOCK_FILE = ".lock"
 
 
-def _try_lock(out: Path):
-    """RUN/.lock opened and locked (non-blocking), or None while another process holds it.
-    A lock on a file that was replaced or removed meanwhile is not the run's: tried again."""
-    for _ in range(3):
-        handle = open(out / LOCK_FILE, "a+")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "unknown"
-            handle.close()
-            return None, holder
-        try:
-            same = os.fstat(handle.fileno()).st_ino == os.stat(out / LOCK_FILE).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
-            return handle, None
-        handle.close()
-    raise UserError(f"{out / LOCK_FILE} keeps being replaced; is another process removing the run?")
-
-
 def run_is_locked(out: Path) -> bool:
     """Whether a process holds RUN/.lock, i.e. is training that run now."""
-    if not (Path(out) / LOCK_FILE).is_file():
-        return False
-    handle, _ = _try_lock(Path(out))
-    if handle is None:
-        return True
-    handle.close()
-    return False
+    return is_locked(Path(out) / LOCK_FILE)
 
 
-@contextlib.contextmanager
 def run_lock(out: Path):
-    """Holds RUN/.lock (an advisory lock the kernel drops when the process ends) while a run
-    trains, so that a second process on the same directory is refused instead of writing
-    over the first one's checkpoints. A run that stops before its first checkpoint leaves no
-    lock file behind."""
+    """Holds RUN/.lock while a run trains, so that a second process on the same directory is
+    refused instead of writing over the first one's checkpoints (perception.file_lock). A run
+    that stops before its first checkpoint leaves no lock file behind."""
     out.mkdir(parents=True, exist_ok=True)
-    handle, holder = _try_lock(out)
-    if handle is None:
-        raise UserError(f"{out} is being trained by another process (pid {holder}); "
-                        "wait for it to finish or stop it")
-    with handle:
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"{os.getpid()}\n")
-        handle.flush()
-        try:
-            yield
-        finally:
-            handle.truncate(0)
-            if not (out / "config.json").is_file():
-                (out / LOCK_FILE).unlink(missing_ok=True)
-            fcntl.flock(handle, fcntl.LOCK_UN)
+    return held_lock(out / LOCK_FILE,
+                     lambda holder: f"{out} is being trained by another process (pid {holder}); "
+                                    "wait for it to finish or stop it",
+                     remove=lambda: not (out / "config.json").is_file())
 
 
 def train_run(spec: RunSpec, out: Path, resume: bool = False, device: str | None = None,

@@ -16,9 +16,7 @@ import collections
 import colorsys
 import concurrent.futures
 import concurrent.futures.process
-import contextlib
 import dataclasses
-import fcntl
 import hashlib
 import json
 import multiprocessing
@@ -33,6 +31,7 @@ from perception.grid import GRID_SIZE
 from stack.benchmark.demo_dataset import jobs_for, render_job, split_spec
 from stack.benchmark.tasks import hue_distance
 from perception.errors import UserError
+from perception.file_lock import held_lock
 
 MANIFEST = "manifest.json"
 
@@ -286,39 +285,12 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-@contextlib.contextmanager
 def output_lock(out: Path):
-    """Holds `OUT.lock` for the block, or raises UserError naming the process holding it. The
-    lock is the system's (flock), so one left by a process that died is free again."""
+    """Holds `OUT.lock` for the block, or raises UserError naming the process holding it
+    (perception.file_lock: one left by a process that died is free again)."""
     lock_path = out.with_name(out.name + ".lock")
-    while True:
-        handle = open(lock_path, "a+")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            holder = handle.read().strip() or "unknown"
-            handle.close()
-            raise UserError(f"--out {out} is being written by another make-demos (pid {holder}, lock {lock_path}); "
-                            f"wait for it to finish") from None
-        # The file may have been removed by a writer that finished meanwhile: lock the current one.
-        try:
-            same = os.fstat(handle.fileno()).st_ino == os.stat(lock_path).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
-            break
-        handle.close()
-    try:
-        handle.seek(0)
-        handle.truncate()
-        handle.write(f"{os.getpid()}\n")
-        handle.flush()
-        yield
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            lock_path.unlink()
-        handle.close()
+    return held_lock(lock_path, lambda holder: f"--out {out} is being written by another make-demos "
+                                               f"(pid {holder}, lock {lock_path}); wait for it to finish")
 
 
 def nearest_hue_margin(episode: dict) -> float:
