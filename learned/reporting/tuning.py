@@ -93,8 +93,9 @@ def tuning_markdown(records: list[dict]) -> str:
         best = chosen[method]
         pairs = len(best["own"])
         title = "inner step" if axis == INNER_LR else axis
+        parts = rows[0].get("designed", []) + rows[0].get("switches", [])
         lines += [f"**{method}** ({rows[0]['head']}, {'RGB + hue' if rows[0]['hue_bins'] else 'RGB'}"
-                  f"{', ' + ', '.join(rows[0]['switches']) if rows[0]['switches'] else ''}; "
+                  f"{', ' + ', '.join(parts) if parts else ''}; "
                   f"{rows[0]['iterations']} iterations, seed {rows[0]['seed']}, {pairs} pairs of "
                   f"{Path(str(rows[0]['data'])).name})", "",
                   "| " + title + " | " + " | ".join(f"Adam {lr:g}" for lr in rates) + " |",
