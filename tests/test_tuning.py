@@ -53,28 +53,18 @@ def test_a_bad_grid_is_refused_in_one_line_before_anything_trains(tmp_path, caps
     assert not (tmp_path / "runs").exists()
 
 
-def test_a_method_on_robot_demos_needs_its_split(tmp_path, capsys, tiny_split):
+def test_a_method_on_robot_demos_needs_its_split(tmp_path, capsys, tiny_train):
     grid = _grid(tmp_path, "  mil:\n    options: [head=CL]\n    axis: inner_lr\n    values: [0.005]\n"
                            "    robot_demos: true\n")
-    assert tune(["--grid", str(grid), "--runs", str(tmp_path / "runs"), "--train", str(tiny_split),
-                 "--val", str(tiny_split)]) == 2
+    assert tune(["--grid", str(grid), "--runs", str(tmp_path / "runs"), "--train", str(tiny_train),
+                 "--val", str(tiny_train)]) == 2
     assert "--val-robot" in capsys.readouterr().err
 
 
-@pytest.fixture(scope="module")
-def tiny_split(tmp_path_factory):
-    from stack.cli.make_demos import main as make_demos
-
-    out = tmp_path_factory.mktemp("tuning") / "train.h5"
-    assert make_demos(["--split", "train", "--tasks", "3", "--scenes-per-task", "2", "--resolution", "32",
-                       "--out", str(out), "--workers", "1"]) == 0
-    return out
-
-
-def test_a_tiny_sweep_trains_scores_records_chooses_and_reports(tmp_path, capsys, tiny_split):
+def test_a_tiny_sweep_trains_scores_records_chooses_and_reports(tmp_path, capsys, tiny_train):
     grid = _grid(tmp_path, "  daml:\n    options: [head=CL]\n    axis: inner_lr\n    values: [0.005, 0.05]\n")
     runs, record = tmp_path / "runs", tmp_path / "tuning.jsonl"
-    argv = ["--grid", str(grid), "--runs", str(runs), "--train", str(tiny_split), "--val", str(tiny_split),
+    argv = ["--grid", str(grid), "--runs", str(runs), "--train", str(tiny_train), "--val", str(tiny_train),
             "--jobs", "2", "--record", str(record)]
     assert tune(argv) == 0
     records = [json.loads(line) for line in record.read_text().splitlines()]
@@ -130,10 +120,10 @@ def test_duplicate_cells_are_refused_and_an_integer_axis_stays_an_integer(tmp_pa
     assert [c.value for c in cells] == [50, 100] and cells[0].name == "fc_hidden50_lr0.001"
 
 
-def test_a_run_of_an_edited_grid_an_interrupted_cell_and_a_foreign_record(tmp_path, capsys, tiny_split):
+def test_a_run_of_an_edited_grid_an_interrupted_cell_and_a_foreign_record(tmp_path, capsys, tiny_train):
     grid = _grid(tmp_path, "  daml:\n    options: [head=CL]\n    axis: inner_lr\n    values: [0.005]\n")
     runs = tmp_path / "runs"
-    argv = ["--grid", str(grid), "--runs", str(runs), "--train", str(tiny_split), "--val", str(tiny_split)]
+    argv = ["--grid", str(grid), "--runs", str(runs), "--train", str(tiny_train), "--val", str(tiny_train)]
     # A cell stopped before its first checkpoint (a directory without config.json) starts again.
     (runs / "daml/step0.005_lr0.001/tensorboard").mkdir(parents=True)
     assert tune(argv) == 0

@@ -91,11 +91,11 @@ def main(argv=None) -> int:
                 raise UserError(f"--methods {sorted(unknown)} are not in {args.grid} "
                                 f"(it holds {[g.method for g in grid.methods]})")
             if args.list:
+                plan = _plan(args, grid, training=False) if args.runs is not None else None
                 for cell in grid.cells(args.methods):
                     state = ""
-                    if args.runs is not None:
-                        directory = args.runs / cell.grid.method / cell.name
-                        done = all((directory / name).is_file() for name, _ in EVALUATIONS)
+                    if plan is not None:
+                        done = all((plan.directory(cell) / name).is_file() for name, _ in EVALUATIONS)
                         state = "  scored" if done else "  not scored"
                     print(f"{cell.grid.method:22s} {cell.name}{state}")
                 return 0
