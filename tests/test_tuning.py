@@ -10,6 +10,7 @@ import pytest
 
 from learned.cli.tune import DEFAULT_GRID, main as tune
 from learned.reporting.tuning import MARKERS, choose, default_cell
+from learned.training.runs import run_lock
 from learned.training.tuning import load_grid
 from perception.errors import UserError
 
@@ -129,6 +130,14 @@ def test_a_run_of_an_edited_grid_an_interrupted_cell_and_a_foreign_record(tmp_pa
     assert tune(argv) == 0
     assert (runs / "daml/step0.005_lr0.001/eval_swapped.json").is_file()
     assert not (runs / "daml/step0.005_lr0.001/.lock").read_text()  # released: no pid left behind
+    # A finished cell another process is scoring (its lock held) is left to that process.
+    cell_dir = runs / "daml/step0.005_lr0.001"
+    (cell_dir / "eval_own.json").unlink()
+    capsys.readouterr()
+    with run_lock(cell_dir, doing="scored"):
+        assert tune(argv) == 1
+    assert "skipped" in capsys.readouterr().out and not (cell_dir / "eval_own.json").exists()
+    assert tune(argv) == 0 and (cell_dir / "eval_own.json").is_file()
     # The grid edited afterwards: its old run is not taken for the new cell.
     grid.write_text(grid.read_text().replace("iterations: 2", "iterations: 3"))
     capsys.readouterr()

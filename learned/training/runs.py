@@ -227,13 +227,14 @@ def run_is_locked(out: Path) -> bool:
     return is_locked(Path(out) / LOCK_FILE)
 
 
-def run_lock(out: Path):
-    """Holds RUN/.lock while a run trains, so that a second process on the same directory is
-    refused instead of writing over the first one's checkpoints (perception.file_lock). A run
-    that stops before its first checkpoint leaves no lock file behind."""
+def run_lock(out: Path, doing: str = "trained"):
+    """Holds RUN/.lock while a run trains (or, `doing="scored"`, while a sweep scores it), so
+    that a second process on the same directory is refused instead of writing over the first
+    one's checkpoints or evaluations (perception.file_lock). A run that stops before its first
+    checkpoint leaves no lock file behind."""
     out.mkdir(parents=True, exist_ok=True)
     return held_lock(out / LOCK_FILE,
-                     lambda holder: f"{out} is being trained by another process (pid {holder}); "
+                     lambda holder: f"{out} is being {doing} by another process (pid {holder}); "
                                     "wait for it to finish or stop it",
                      remove=lambda: not (out / "config.json").is_file())
 

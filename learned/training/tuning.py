@@ -24,7 +24,7 @@ from pathlib import Path
 
 from learned.config import ConfigError, load_yaml
 from learned.methods.registry import method_entry, method_names
-from learned.training.runs import model_options, run_is_locked, spec_from_mappings
+from learned.training.runs import model_options, run_is_locked, run_lock, spec_from_mappings
 from learned.training.table_runs import evaluated_checkpoint, finished, run_logged
 from perception.errors import UserError
 
@@ -242,7 +242,12 @@ def run_cell(plan: TuningPlan, cell: Cell) -> int:
         shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
     code = 0 if finished(directory) else run_logged([train_command(plan, cell)], log)
     if code == 0:
-        code = run_logged(eval_commands(plan, cell), log)
+        try:  # one scorer at a time: a second sweep on the same runs leaves this cell to the first
+            with run_lock(directory, doing="scored"):
+                code = run_logged(eval_commands(plan, cell), log)
+        except UserError as error:
+            print(f"{cell.grid.method} {cell.name}: skipped, {error}", flush=True)
+            return 1
     print(f"{cell.grid.method} {cell.name}: {'done' if code == 0 else f'failed ({code}), see {log}'}", flush=True)
     return code
 
