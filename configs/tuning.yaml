@@ -1,6 +1,7 @@
 # The tuning budget every method of the factorial gets (`tune`, docs/results.md, "The tuning
 # sweep"): its frozen cell's head, input and switches, then 4 values of its adaptation scale
-# (the inner step size; TecNets' and contextual's hinge margin, as they have no inner step)
+# (the inner step size; TecNets' hinge margin, as it has no inner step; contextual's trunk
+# width, as it has neither)
 # x 2 outer learning rates, each a short run of configs/factorial.yaml cut to 500 iterations
 # (a third of a cell's), seed 0, scored with its own demo and another task's on the
 # validation split (MIL: robot demos, test3_val). Each method's choice
@@ -31,10 +32,10 @@ methods:
     options: []
     axis: margin
     values: [0.01, 0.1, 0.3, 1.0]
-  contextual:
+  contextual:                     # no inner step and no hinge loss: the trunk's width
     options: []
-    axis: margin
-    values: [0.01, 0.1, 0.3, 1.0]
+    axis: channels
+    values: [16, 32, 48, 64]
   tar-mil:
     options: [head=CL]
     axis: inner_lr

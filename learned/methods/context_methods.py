@@ -25,6 +25,9 @@ from learned.methods.base import MetaModel, MethodConfig
 from perception.errors import UserError
 
 
+TECNETS_ONLY = ("embedding", "margin", "hinge_weight")
+
+
 @dataclasses.dataclass
 class ContextConfig(MethodConfig):
     method: str = "tecnets"  # or "contextual"
@@ -36,6 +39,12 @@ class ContextConfig(MethodConfig):
         super().__post_init__()
         if self.method not in ("tecnets", "contextual"):
             raise UserError(f"unknown context method '{self.method}'")
+        if self.method == "contextual":  # no embedding and no hinge loss: TecNets' fields do nothing
+            unused = [f.name for f in dataclasses.fields(ContextConfig)
+                      if f.name in TECNETS_ONLY and getattr(self, f.name) != f.default]
+            if unused:
+                raise UserError(f"contextual has no task embedding or hinge loss: {', '.join(unused)} "
+                                "are TecNets' options")
 
 
 def grid_decoder(in_channels: int, channels: int) -> nn.Sequential:

@@ -151,7 +151,7 @@ def check_cell(grid: TuningGrid, cell: Cell) -> None:
     try:
         spec = spec_from_mappings(load_yaml(grid.train_config), cell_mapping(grid, cell),
                                   where=(str(grid.train_config), "the grid"))
-        method_entry(spec.method).config_type(**{"resolution": 64, **spec.model})
+        method_entry(spec.method).config_type(**{"resolution": 64, **spec.model, "method": spec.method})
     except (UserError, ConfigError, TypeError, ValueError) as error:
         raise UserError(f"cell {cell.grid.method}/{cell.name}: {error}") from None
 
