@@ -159,6 +159,29 @@ def test_mlma_daml_s_leaky_fcl_keeps_a_gradient_where_every_relu_unit_is_dead():
         build_model("mlma-daml", resolution=R, fcl_negative_slope=1.5)
 
 
+def test_mlma_daml_s_matching_init_starts_the_fcl_attention_on_the_prototype_s_colour():
+    from learned.methods.layers import spatial_soft_argmax
+
+    image = torch.full((1, 3, R, R), 0.5)
+    image[0, :, : R // 4, : R // 4] = torch.tensor([1.0, 0.0, 0.0])[:, None, None]  # red, top left
+    image[0, :, -R // 4:, -R // 4:] = torch.tensor([0.0, 0.0, 1.0])[:, None, None]  # blue, bottom right
+    for hue_bins in (32, 0):
+        options = dict(resolution=R, channels=8, colour_corrected_demos=False, fcl_temperature=10.0, hue_bins=hue_bins)
+        torch.manual_seed(0)
+        plain = build_model("mlma-daml", **options)
+        torch.manual_seed(0)
+        matching = build_model("mlma-daml", **options, fcl_matching_init=True)
+        changed = [k for k, v in plain.state_dict().items() if not torch.equal(v, matching.state_dict()[k])]
+        assert changed == ["fcl_attention.weight"]  # every other weight starts as it would without it
+        with torch.no_grad():
+            for k, features in enumerate(matching.head_features(image)):
+                matching.prototypes[k].copy_(features[0, :, 0, 0])  # the red cell's descriptor
+            fused = sum(matching.alphas[k] * f for k, f in enumerate(matching.adapted_features(image)))
+            keypoints = spatial_soft_argmax(10.0 * matching.fcl_attention(fused))[0]
+        half = len(keypoints) // 2
+        assert float(keypoints[:half].mean()) < -0.75 and float(keypoints[half:].mean()) < -0.75, hue_bins  # top left (random: -0.3 to -0.65)
+
+
 def test_mlma_daml_s_fcl_temperature_sharpens_its_softmax_and_keeps_the_weights():
     torch.manual_seed(0)
     plain = build_model("mlma-daml", resolution=R, channels=8, colour_corrected_demos=False)

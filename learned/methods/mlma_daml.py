@@ -104,6 +104,14 @@ class MlmaConfig(MethodConfig):
     # leaky unit keeps a gradient (measured: that alone does not take those runs off the
     # constant, docs/design.md).
     fcl_negative_slope: float = 0.0
+    # A designed start for the FCL head's attention (off: as published, random): each of its
+    # 1 x 1 attention channels also gets weight +1 on the hue-overlap channel of the adapted
+    # features (without hue bins, -1 on each RGB discrepancy from the prototype), so its
+    # softmax starts on the cells that look like the adapted prototype, i.e. like the demo's
+    # target, instead of near-uniform over the image. The weights are learned from there; the
+    # other weights start as they would without it, so a run with the switch differs from one
+    # without in these weights only.
+    fcl_matching_init: bool = False
     # The demo's target as an auxiliary task (off: as published), DAML's and MIL's switch: a
     # 1 x 1 conv scores the fused F_k of the demo's last frame against the target bin's cell
     # there (learned.methods.base.recognition_loss), evaluated with theta; its output reaches
@@ -173,6 +181,19 @@ class MlmaDaml(MetaModel):
             self.cl = nn.Sequential(ConvNormRelu(adapted_width, c, 3), nn.Conv2d(c, 1, 1))
         if config.demo_recognition:
             self.recognition = nn.Conv2d(width, 1, 1)
+        if config.use_fcl and config.fcl_matching_init:
+            self._start_attention_on_matches()
+
+    def _start_attention_on_matches(self) -> None:
+        """fcl_matching_init: adapted features are [F_k, (F_k - p_k)^2, hue overlap]; the
+        attention's logits gain the overlap (or minus the RGB discrepancies)."""
+        n = self.compared
+        with torch.no_grad():
+            weight = self.fcl_attention.weight[:, :, 0, 0]
+            if self.config.hue_bins:
+                weight[:, 2 * n] += 1.0
+            else:
+                weight[:, 2 * n - 3:2 * n] -= 1.0
 
     def adapted_parameter_names(self) -> tuple[str, ...]:
         return tuple(f"prototypes.{k}" for k in range(len(self.prototypes)))
