@@ -180,6 +180,8 @@ def test_mlma_daml_s_matching_init_starts_the_fcl_attention_on_the_prototype_s_c
             keypoints = spatial_soft_argmax(10.0 * matching.fcl_attention(fused))[0]
         half = len(keypoints) // 2
         assert float(keypoints[:half].mean()) < -0.75 and float(keypoints[half:].mean()) < -0.75, hue_bins  # top left (random: -0.3 to -0.65)
+    with pytest.raises(UserError, match="no FCL head"):
+        build_model("mlma-daml++c", resolution=R, fcl_matching_init=True)
 
 
 def test_mlma_daml_s_fcl_temperature_sharpens_its_softmax_and_keeps_the_weights():

@@ -34,6 +34,8 @@ def test_pick_to_bin_runs_an_episode_with_a_trained_model_in_the_diagram(tiny_ru
     payload = json.loads(out.read_text())
     episode = payload["records"][0]
     assert payload["settings"]["head"] == "C" and payload["settings"]["demo_domain"] == "human"
+    # The document names the weights it ran with (the run's manifest digest).
+    assert payload["settings"]["weights_sha256"] == json.loads((tiny_run / "manifest.json").read_text())["files"]["model.safetensors"]
     # A tiny model's goal may miss, but it must have produced one and the episode an outcome.
     assert episode["goal_W"] is not None or episode["failure_reason"] is not None
     assert "episode 1/1 seed 3" in capsys.readouterr().out

@@ -44,7 +44,7 @@ def _grid(tmp_path: Path, methods: str, train: str = "channels: 8") -> Path:
     ("  daml:\n    options: [fcl_temperature=10]\n    axis: inner_lr\n    values: [0.1]\n", "fcl_temperature"),
     ("  daml:\n    options: [head=Q]\n    axis: inner_lr\n    values: [0.1]\n", "cell daml/step0.1_lr0.001"),
     # contextual has no hinge loss: a margin axis would train the same net at every value
-    ("  contextual:\n    axis: margin\n    values: [0.3]\n", "margin are TecNets' options"),
+    ("  contextual:\n    axis: margin\n    values: [0.3]\n", "margin is a TecNets option"),
 ])
 def test_a_bad_grid_is_refused_in_one_line_before_anything_trains(tmp_path, capsys, methods, message):
     grid = _grid(tmp_path, methods)

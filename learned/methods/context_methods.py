@@ -44,7 +44,7 @@ class ContextConfig(MethodConfig):
                       if f.name in TECNETS_ONLY and getattr(self, f.name) != f.default]
             if unused:
                 raise UserError(f"contextual has no task embedding or hinge loss: {', '.join(unused)} "
-                                "are TecNets' options")
+                                f"{'is a TecNets option' if len(unused) == 1 else 'are TecNets options'}")
 
 
 def grid_decoder(in_channels: int, channels: int) -> nn.Sequential:

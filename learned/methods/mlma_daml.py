@@ -139,6 +139,8 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"fcl_temperature must be positive, got {self.fcl_temperature}")
         if not 0.0 <= self.fcl_negative_slope < 1.0:
             raise UserError(f"fcl_negative_slope must lie in [0, 1), got {self.fcl_negative_slope}")
+        if self.fcl_matching_init and not self.use_fcl:
+            raise UserError(f"fcl_matching_init starts the FCL head's attention; {self.method} has no FCL head")
 
 
 class MlmaDaml(MetaModel):

@@ -223,7 +223,7 @@ LOCK_FILE = ".lock"
 
 
 def run_is_locked(out: Path) -> bool:
-    """Whether a process holds RUN/.lock, i.e. is training that run now."""
+    """Whether a process holds RUN/.lock, i.e. is training that run (or a sweep is scoring it) now."""
     return is_locked(Path(out) / LOCK_FILE)
 
 

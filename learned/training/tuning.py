@@ -15,6 +15,7 @@ then reads each method's choice from the scores.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import shutil
@@ -242,12 +243,13 @@ def run_cell(plan: TuningPlan, cell: Cell) -> int:
         shutil.rmtree(directory)  # stopped before its first checkpoint: nothing to resume
     code = 0 if finished(directory) else run_logged([train_command(plan, cell)], log)
     if code == 0:
-        try:  # one scorer at a time: a second sweep on the same runs leaves this cell to the first
-            with run_lock(directory, doing="scored"):
-                code = run_logged(eval_commands(plan, cell), log)
-        except UserError as error:
-            print(f"{cell.grid.method} {cell.name}: skipped, {error}", flush=True)
-            return 1
+        with contextlib.ExitStack() as held:
+            try:  # one scorer at a time: a second sweep on the same runs leaves this cell to the first
+                held.enter_context(run_lock(directory, doing="scored"))
+            except UserError as error:
+                print(f"{cell.grid.method} {cell.name}: skipped, {error}", flush=True)
+                return 1
+            code = run_logged(eval_commands(plan, cell), log)
     print(f"{cell.grid.method} {cell.name}: {'done' if code == 0 else f'failed ({code}), see {log}'}", flush=True)
     return code
 

@@ -51,6 +51,7 @@ def main(argv=None) -> int:
               f"({100 * overall['rate']:.1f}%, 95% CI {100 * low:.1f}-{100 * high:.1f}%)")
         if args.json:
             settings = {"predictor": args.predictor, "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+                        "weights_sha256": getattr(predictor, "weights_sha256", None),
                         "head": getattr(predictor, "head", None), "data": str(args.data), "split": split,
                         "limit": args.limit, "swap_demos": args.swap_demos,
                         "swap_seed": args.swap_seed if args.swap_demos else None,

@@ -204,6 +204,7 @@ def _report(args, argv, predictor, stored_demo, results: list[EpisodeResult]) ->
     settings = {
         "predictor": args.predictor,
         "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+        "weights_sha256": getattr(predictor, "weights_sha256", None),  # a learned predictor's weights, shipped or not
         "head": getattr(predictor, "head", None),
         "demo_domain": (stored_demo.domain if stored_demo else args.demo_domain or "human")
         if predictor.needs_demonstration else None,
