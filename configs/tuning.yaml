@@ -20,7 +20,7 @@ methods:
     axis: inner_lr
     values: [5.0e-4, 5.0e-3, 5.0e-2, 0.5]
   mlma-daml:
-    options: [fcl_temperature=10.0]
+    options: [fcl_temperature=10.0, fcl_matching_init=true]
     axis: inner_lr
     values: [5.0, 20.0, 50.0, 200.0]
   mil:
