@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from learned.training.checkpoint import SHIPPED_CHECKPOINTS, CheckpointError, load_weights, read_manifest
+from learned.training.checkpoint import SHIPPED_CHECKPOINTS, CheckpointError, load_weights
 from learned.training.runs import load_run
 from learned.predictors.interface import Demonstration, GoalPrediction, GoalPredictor, GoalQuery
 from learned.methods.base import SupportLabels
@@ -47,10 +47,9 @@ class MetaPredictor(GoalPredictor):
             raise CheckpointError(f"{checkpoint} holds a '{model.config.method}' model, not '{self.method}'")
         self.device = pick_device(device)
         self.model = model.to(self.device)
-        load_weights(Path(checkpoint), self.model)
+        manifest = load_weights(Path(checkpoint), self.model)
         self.model.eval()
         # Which weights these are, for a results document (None: a checkpoint without a manifest).
-        manifest = read_manifest(Path(checkpoint))
         self.weights_sha256 = manifest["files"].get("model.safetensors") if manifest else None
         head = head or ("C" if "C" in model.output_heads else "F")
         heads = model.output_heads + ((PEAK_HEAD,) if "C" in model.output_heads else ())

@@ -171,12 +171,14 @@ def load_config(directory: Path) -> dict:
     return config
 
 
-def load_weights(directory: Path, model: torch.nn.Module) -> None:
-    """Loads model.safetensors into `model`; a missing, corrupt or mismatched file is one error."""
+def load_weights(directory: Path, model: torch.nn.Module) -> dict | None:
+    """Loads model.safetensors into `model`; a missing, corrupt or mismatched file is one error.
+    Returns the manifest the weights were verified against (None: a checkpoint without one)."""
     path = Path(directory) / WEIGHTS_FILE
     if not path.is_file():
         raise CheckpointError(f"{directory}: no {WEIGHTS_FILE}")
-    verify_file(directory, WEIGHTS_FILE, read_manifest(directory))
+    manifest = read_manifest(directory)
+    verify_file(directory, WEIGHTS_FILE, manifest)
     try:
         weights = load_file(str(path))
     except (SafetensorError, OSError) as error:
@@ -193,6 +195,7 @@ def load_weights(directory: Path, model: torch.nn.Module) -> None:
         if value.is_floating_point() and not bool(torch.isfinite(value).all()):
             raise CheckpointError(f"{path}: '{name}' holds non-finite values (NaN or inf); the weights are broken")
     model.load_state_dict(weights)
+    return manifest
 
 
 def load_training_state(directory: Path, optimizer, numpy_rng: np.random.Generator | None = None) -> int:
