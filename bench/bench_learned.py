@@ -5,6 +5,12 @@ goal system's per-episode cost. Prints a results document
 
     .venv/bin/python bench/bench_learned.py --resolution 64 --batch 8 --threads 2
     .venv/bin/python bench/bench_learned.py --checkpoint learned/checkpoints/mlma_daml_pp
+    .venv/bin/python bench/bench_learned.py --checkpoint learned/checkpoints/mlma_daml_pp \
+        --adapt-data data/paper_test1_s0.h5 --methods   # adapt + predict only, also on a split's demos
+
+Adapt + predict is timed on random frames (a demo of pure noise: the noisy-demo path, its
+denoising included) and, with --adapt-data, on the first --repeats evaluation pairs of a split
+(rendered demos and queries, as the goal system sees them).
 """
 
 from __future__ import annotations
@@ -70,15 +76,37 @@ def adapt_predict_latency(predictor, resolution: int, repeats: int) -> dict:
     return {"median_ms": 1000 * statistics.median(times), "max_ms": 1000 * max(times)}
 
 
+def split_adapt_predict_latency(predictor, path: Path, repeats: int) -> dict:
+    """Adapt + predict on a split's own (demo, query) pairs: the first `repeats` + 1
+    evaluation pairs, the first untimed."""
+    from learned.data.dataset import open_dataset
+    from learned.training.evaluation import SUPPORT_DOMAIN, evaluation_pairs, query_for_pair
+
+    with open_dataset(path) as dataset:
+        domain = SUPPORT_DOMAIN[dataset.attrs["split"]]
+        pairs = evaluation_pairs(dataset)[: repeats + 1]
+        queries = [query_for_pair(dataset.episode(s), dataset.episode(q), domain, predictor) for s, q in pairs]
+    times = []
+    for query in queries:
+        start = time.perf_counter()
+        predictor.predict(query)
+        times.append(time.perf_counter() - start)
+    times = times[1:]
+    return {"data": str(path), "pairs": len(times), "median_ms": 1000 * statistics.median(times),
+            "max_ms": 1000 * max(times)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
-    parser.add_argument("--methods", nargs="*", default=None, help="methods to time (default: all)")
+    parser.add_argument("--methods", nargs="*", default=None, help="methods whose meta-training to time (default: all; --methods alone: none)")
     parser.add_argument("--resolution", type=int, default=64, help="input size of the timed models, pixels")
     parser.add_argument("--batch", type=int, default=8, help="tasks per meta-batch (the table and shipped configs')")
     parser.add_argument("--iterations", type=int, default=3, help="timed iterations after one warm-up")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads(), help="torch threads")
     parser.add_argument("--checkpoint", type=Path, help="also time the adapt + predict of this MLMA-DAML++ run (default: none)")
     parser.add_argument("--repeats", type=int, default=100, help="adapt + predict calls timed")
+    parser.add_argument("--adapt-data", type=Path,
+                        help="with --checkpoint, also time adapt + predict on this split's pairs (default: none)")
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -91,6 +119,7 @@ def main() -> None:
         "device": "cpu",
         "checkpoint": str(args.checkpoint) if args.checkpoint else None,
         "repeats": args.repeats,
+        "adapt_data": str(args.adapt_data) if args.adapt_data else None,
         "reuse_freed_memory": allocator_tuned,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__},
     }
@@ -100,9 +129,11 @@ def main() -> None:
         resolution = predictor.model.config.resolution
         metrics["adapt_and_predict"] = {"resolution": resolution,
                                         **adapt_predict_latency(predictor, resolution, args.repeats)}
+        if args.adapt_data:
+            metrics["adapt_and_predict_on_split"] = split_adapt_predict_latency(predictor, args.adapt_data, args.repeats)
         print(metrics, file=sys.stderr)
     records = []  # one per method: meta-training throughput
-    for method in args.methods or method_names():
+    for method in method_names() if args.methods is None else args.methods:
         records.append({"method": method, **training_throughput(method, args.resolution, args.batch, args.iterations)})
         print(records[-1], file=sys.stderr)
     emit(bench_document("learned", settings, records, metrics=metrics), args.out)

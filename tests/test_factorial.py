@@ -195,3 +195,35 @@ def test_mlma_daml_s_fcl_temperature_sharpens_its_softmax_and_keeps_the_weights(
     assert build_model("mlma-daml", resolution=R, channels=8, fcl_temperature=1.0).config.fcl_temperature == 1.0
     with pytest.raises(UserError, match="fcl_temperature must be positive"):
         build_model("mlma-daml", resolution=R, fcl_temperature=0.0)
+
+
+def test_appearance_matching_pulls_the_demo_s_target_towards_the_query_s_and_trains_the_trunk():
+    torch.manual_seed(0)
+    options = dict(resolution=R, channels=8, colour_corrected_demos=False)
+    model = build_model("mlma-daml++", **options, appearance_matching=1.0)
+    batch = _batch(tasks=3)
+    assert model.has_pair_loss
+    labels = batch.support_labels.task(0)
+    loss = model.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1])
+    assert loss > 0
+    loss.backward()
+    assert model.trunk[0].conv.weight.grad is not None and model.prototypes[0].grad is None  # theta's trunk, no prototype
+    model.zero_grad(set_to_none=True)
+    unknown = SupportLabels(labels.place_W, torch.tensor(-1))
+    assert model.pair_loss(batch.query[:1], batch.support[0], unknown, batch.cell_index[:1]) == 0
+    # In the meta-loss, and it falls with training.
+    inner = InnerLoopConfig(step_size=50.0, adapted=model.adapted_parameter_names())
+    optimiser = torch.optim.Adam(model.parameters(), 1e-2)
+    pair = [float(model.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1]))]
+    for _ in range(15):
+        optimiser.zero_grad()
+        meta_loss(model, batch, inner).backward()
+        optimiser.step()
+    pair.append(float(model.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1])))
+    assert pair[-1] < pair[0], pair
+    plain = build_model("mlma-daml++", **options)
+    assert not plain.has_pair_loss and plain.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1]) == 0
+    with pytest.raises(UserError, match="loss weight"):
+        build_model("mlma-daml++", resolution=R, appearance_matching=-1.0)
+    with pytest.raises(TypeError):  # a field of the MLMA methods only
+        build_model("daml", resolution=R, appearance_matching=1.0)

@@ -150,6 +150,16 @@ class MetaModel(nn.Module):
     def support_loss(self, demo: torch.Tensor, support: SupportLabels) -> torch.Tensor:
         return demo.new_zeros(())
 
+    def pair_loss(self, query: torch.Tensor, demo: torch.Tensor, support: SupportLabels | None,
+                  query_cell: torch.Tensor) -> torch.Tensor:
+        """An auxiliary loss on one task's demo and query together, with theta (training
+        supervision: the demo's and the query's target cells); zero here."""
+        return query.new_zeros(())
+
+    @property
+    def has_pair_loss(self) -> bool:
+        return False
+
     def predict(self, query: torch.Tensor, demo: torch.Tensor | None) -> dict[str, torch.Tensor]:
         raise NotImplementedError
 
@@ -157,11 +167,13 @@ class MetaModel(nn.Module):
         """A loss across the meta-batch's tasks, with theta (TecNets' hinge loss); zero here."""
         return support.new_zeros(())
 
-    def forward(self, images: torch.Tensor, mode: str = "predict", demo=None, support=None):
+    def forward(self, images: torch.Tensor, mode: str = "predict", demo=None, support=None, query_cell=None):
         if mode == "inner":
             return self.inner_loss(images, support)
         if mode == "support":
             return self.support_loss(images, support)
+        if mode == "pair":
+            return self.pair_loss(images, demo, support, query_cell)
         return self.predict(images, demo)
 
 

@@ -63,6 +63,7 @@ from perception.errors import UserError
 
 MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
 FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions
+MATCHING_TEMPERATURE = 0.1  # appearance_matching's cosine similarities are divided by it
 
 
 @dataclasses.dataclass
@@ -117,6 +118,14 @@ class MlmaConfig(MethodConfig):
     # there (learned.methods.base.recognition_loss), evaluated with theta; its output reaches
     # neither the inner loss nor the prediction.
     demo_recognition: bool = False
+    # Appearance matching as an auxiliary task (0: off, as published; else its weight in the
+    # outer loss): the fused conv channels of F_k (no RGB, no hue bins) of the demo's first
+    # frame, pooled over the demo's target cell, against those of every cell of the query, by
+    # cosine similarity over MATCHING_TEMPERATURE, cross-entropy to the query's target cell
+    # (learned.methods.base.MetaModel.pair_loss). It trains the trunk and heads to tell bins
+    # apart by how they look, shape and floor pattern included, with the labels the outer loss
+    # already has; its output reaches neither the inner loss nor the prediction.
+    appearance_matching: float = 0.0
 
     @property
     def fixed_kernel(self) -> bool:
@@ -139,6 +148,8 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"fcl_temperature must be positive, got {self.fcl_temperature}")
         if not 0.0 <= self.fcl_negative_slope < 1.0:
             raise UserError(f"fcl_negative_slope must lie in [0, 1), got {self.fcl_negative_slope}")
+        if not self.appearance_matching >= 0.0:
+            raise UserError(f"appearance_matching is a loss weight, at least 0; got {self.appearance_matching}")
         if self.fcl_matching_init and not self.use_fcl:
             raise UserError(f"fcl_matching_init starts the FCL head's attention; {self.method} has no FCL head")
 
@@ -245,6 +256,26 @@ class MlmaDaml(MetaModel):
             return demo.new_zeros(())
         fused = sum(self.alphas[k] * f for k, f in enumerate(self.head_features(demo[-1:])))
         return recognition_loss(self.recognition, fused, support, self.config.grid_size)
+
+    @property
+    def has_pair_loss(self) -> bool:
+        return self.config.appearance_matching > 0.0
+
+    def pair_loss(self, query: torch.Tensor, demo: torch.Tensor, support: SupportLabels | None,
+                  query_cell: torch.Tensor) -> torch.Tensor:
+        """appearance_matching: does the demo's target bin, as F_k's conv channels describe it
+        in the demo's first frame, look most like the query's target cell?"""
+        if not self.has_pair_loss or support is None or int(support.target_cell) < 0:
+            return query.new_zeros(())
+        with torch.no_grad():
+            first = self.read_demo(demo)[:1]
+        c, m = self.config.channels, self.config.grid_size
+        cells = [nn.functional.adaptive_avg_pool2d(
+            sum(self.alphas[k] * f[:, :c] for k, f in enumerate(self.head_features(images))), m).flatten(2)[0]
+            for images in (first, query)]  # each C x M^2
+        demo_cells, query_cells = (nn.functional.normalize(x, dim=0) for x in cells)
+        similarity = demo_cells[:, int(support.target_cell)] @ query_cells / MATCHING_TEMPERATURE
+        return self.config.appearance_matching * nn.functional.cross_entropy(similarity[None], query_cell.reshape(1))
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         """query: B x 3 x R x R -> "position" (B x 3, metres) and/or "grid_logits" (B x M x M)."""

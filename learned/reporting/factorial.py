@@ -44,6 +44,8 @@ def switches_of(model: dict) -> list[str]:
         switches.append(f"FCL softmax temperature {model['fcl_temperature']:g}")
     if model.get("fcl_negative_slope", 0.0):
         switches.append(f"FCL leaky ReLU {model['fcl_negative_slope']:g}")
+    if model.get("appearance_matching"):
+        switches.append(f"appearance matching {model['appearance_matching']:g} (auxiliary)")
     if model.get("fcl_matching_init"):
         switches.append("FCL attention started on matches (designed)")
     return switches

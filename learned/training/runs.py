@@ -28,6 +28,7 @@ from learned.training.checkpoint import (
     read_manifest,
     save_checkpoint,
 )
+from learned.training.pretrain import check_pretrainable, pretrain_matching
 from learned.training.evaluation import SUPPORT_DOMAIN, EvalConfig, spread_pairs, swapped_pairs
 from learned.training.train import (TrainConfig, check_finite, evaluate_pairs, pick_device, selection_score,
                                     summary_writer)
@@ -282,6 +283,10 @@ def _train_run(spec: RunSpec, out: Path, resume: bool, device: str | None, data:
     if not data.has_demo[train_config.support_domain].any():
         raise UserError(f"{spec.method} trains on {train_config.support_domain} demos; the data has none")
     core = resolve_core(train_config.maml_core, device, model_config.resolution, model)
+    pretraining = train_config.pretrain_matching_steps if not resume else 0
+    check_pretrainable(model, pretraining)
+    if pretraining and streaming:
+        raise UserError("pretrain_matching_steps reads the split in memory: use it with loader_workers 0")
     val = TaskData.load(spec.val) if spec.val and world.is_main else None
     val_domain = SUPPORT_DOMAIN[val.split] if val else None
     if val is not None and model.needs_demo_actions and val_domain != "robot":
@@ -306,8 +311,17 @@ def _train_run(spec: RunSpec, out: Path, resume: bool, device: str | None, data:
     distributed.start(world, device)
     progress = writer = None
     try:
-        distributed.broadcast_parameters(model, world)
         writer = summary_writer(out, step if resume else None) if world.is_main else None
+        if pretraining and world.is_main:
+            # Rank 0 pretrains; the broadcast below hands its weights to the other ranks.
+            progress = tqdm(total=pretraining, desc=f"{model_config.method} pretraining", unit="step")
+            pretrain_matching(model, data, pretraining, train_config.pretrain_batch, train_config.outer_lr,
+                              train_config.seed, train_config.support_domain, device, writer, progress)
+            progress.close()
+        distributed.broadcast_parameters(model, world)
+        if pretraining and world.is_main:
+            # A resume starts from the pretrained weights, at iteration 0.
+            save_checkpoint(out, run_config, model, optimizer, step, rng)
         domain = train_config.support_domain
         mine = world.tasks(train_config.batch)
         batches = None

@@ -58,6 +58,9 @@ class TrainConfig:
                             "once), auto (the faster measured on the device's type); same gradients")
     loader_workers: int = option(0, "DataLoader worker processes streaming meta-batches from the HDF5 file(s); 0: "
                                  "the split is loaded into memory")
+    pretrain_matching_steps: int = option(0, "steps of pretraining on the method's pair loss alone before "
+                                          "meta-training (MLMA's appearance_matching; learned.training.pretrain); 0: none")
+    pretrain_batch: int = option(32, "demo-query pairs per pretraining step")
     precision: str = option("fp32", "the meta-loss's arithmetic: fp32, or bf16 mixed precision (autocast; weights, "
                             "gradients and Adam stay float32; learned.training.precision)")
 
@@ -65,7 +68,9 @@ class TrainConfig:
         # config.json stores the kinds as a list; one check serves the CLI and a loaded run.
         self.enhance_kinds = tuple(self.enhance_kinds)
         check_enhancements(self.enhance_fraction, self.enhance_kinds)
-        for name in ("iterations", "batch", "save_every", "validation_pairs"):
+        if self.pretrain_matching_steps < 0:
+            raise UserError(f"pretrain_matching_steps must be at least 0, got {self.pretrain_matching_steps}")
+        for name in ("iterations", "batch", "save_every", "validation_pairs", "pretrain_batch"):
             if getattr(self, name) < 1:
                 raise UserError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not self.outer_lr > 0:
@@ -190,8 +195,18 @@ def task_losses(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_l
         phi, _ = adapt_to_demo(model, demo, labels, inner, training=True)
         outputs = call(model, phi, buffers, batch.query[task : task + 1], demo=demo)
         loss = outer_loss(outputs, batch.place_W[task : task + 1], batch.cell_index[task : task + 1], cl_loss)
-        losses.append(loss + call(model, params, buffers, demo, mode="support", support=labels))
+        loss = loss + call(model, params, buffers, demo, mode="support", support=labels)
+        losses.append(loss + _pair_loss(model, params, buffers, batch, task))
     return torch.stack(losses)
+
+
+def _pair_loss(model: MetaModel, params, buffers, batch: MetaBatch, task: int) -> torch.Tensor:
+    """The method's auxiliary loss on task `task`'s demo and query, with theta."""
+    if not model.has_pair_loss:
+        return batch.query.new_zeros(())
+    labels = batch.support_labels.task(task) if batch.support_labels is not None else None
+    return call(model, params, buffers, batch.query[task : task + 1], mode="pair", demo=batch.support[task],
+                support=labels, query_cell=batch.cell_index[task : task + 1])
 
 
 def _task_losses_batched(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str) -> torch.Tensor:
@@ -222,7 +237,8 @@ def _task_losses_batched(model: MetaModel, batch: MetaBatch, inner: InnerLoopCon
     support = [call(model, params, buffers, batch.support[task], mode="support",
                     support=batch.support_labels.task(task) if batch.support_labels is not None else None)
                for task in range(count)]
-    return losses + torch.stack(support)
+    pairs = [_pair_loss(model, params, buffers, batch, task) for task in range(count)]
+    return losses + torch.stack(support) + torch.stack(pairs)
 
 
 @torch.no_grad()

@@ -11,6 +11,7 @@ from pathlib import Path
 from learned.config import HelpFormatter
 from learned.data.dataset import open_dataset
 from learned.training.evaluation import check_limit, evaluate_offline
+from learned.reporting.attributes import attributes_line, chosen_bin_attributes
 from learned.reporting.results import OVERALL, command_line, results_document, tally_records, write_document
 from stack.cli.common import add_predictor_options, predictor_from_args, predictor_options
 from learned.cli.messages import run_command
@@ -43,12 +44,15 @@ def main(argv=None) -> int:
             split = dataset.attrs["split"]
             results = evaluate_offline(predictor, dataset, args.limit, swap_demos=args.swap_demos,
                                        swap_seed=args.swap_seed)
-        records = [dataclasses.asdict(r) for r in results]
+            records = [dataclasses.asdict(r) for r in results]
+            attributes = chosen_bin_attributes(records, dataset)
         overall = tally_records(records)
         low, high = overall["ci95"]
         swapped = " with swapped demos" if args.swap_demos else ""
         print(f"{args.predictor} on {split}{swapped}: {overall['successes']}/{overall['trials']} "
               f"({100 * overall['rate']:.1f}%, 95% CI {100 * low:.1f}-{100 * high:.1f}%)")
+        if attributes is not None:
+            print(attributes_line(attributes))
         if args.json:
             settings = {"predictor": args.predictor, "checkpoint": str(args.checkpoint) if args.checkpoint else None,
                         "weights_sha256": getattr(predictor, "weights_sha256", None),
@@ -57,7 +61,8 @@ def main(argv=None) -> int:
                         "swap_seed": args.swap_seed if args.swap_demos else None,
                         "predictor_options": predictor_options(args.predictor_option)}
             write_document(results_document("eval-offline", command_line("eval-offline", argv), settings, records,
-                                            {OVERALL: overall}), args.json)
+                                            {OVERALL: overall},
+                                            {"chosen_bin_attributes": attributes} if attributes else None), args.json)
 
     return run_command("eval-offline", body)
 
