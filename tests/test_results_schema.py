@@ -115,7 +115,9 @@ def test_the_closed_loop_table_is_rebuilt_from_the_committed_documents(tmp_path)
 @pytest.mark.parametrize("name, kind", [("pick_to_bin", "bench-pick-to-bin"), ("learned", "bench-learned"),
                                         ("demos", "bench-demos"), ("meshcat_view", "bench-meshcat-view"),
                                         ("perception", "bench-perception"), ("maml_core", "bench-maml-core"),
-                                        ("distributed", "bench-distributed"), ("stream_memory", "bench-stream-memory")])
+                                        ("distributed", "bench-distributed"), ("stream_memory", "bench-stream-memory"),
+                                        ("legibility_64px_query", "bench-conjunction-legibility"),
+                                        ("legibility_64px_demo", "bench-conjunction-legibility")])
 def test_the_committed_benchmark_results_are_documents(name, kind):
     (document,) = read_documents(ROOT / f"results/bench/{name}.json")
     _assert_document(document, kind)
