@@ -127,3 +127,40 @@ def test_the_diagnostics_count_the_f_heads_live_units_and_see_a_dead_head(tmp_pa
     assert adaptation_diagnostics(both, data, pairs, "human", inner)["units"] == 20
     grid_only = build_model("mlma-daml++c", resolution=32, grid_size=data.grid_size, channels=8)
     assert "live_units" not in adaptation_diagnostics(grid_only, data, pairs, "human", inner)
+
+
+def test_the_final_table_tests_against_the_best_reader_and_shows_the_chosen_bins_attributes():
+    from learned.reporting.factorial import final_markdown, training_switches
+
+    record = {"label": "pp_s0", "method": "mlma-daml++", "head": "F+CL", "hue_bins": 32, "switches": [],
+              "designed": ["hue histogram"], "inner_step": 50.0, "iterations": 1500, "seed": 0, "data": "v.h5",
+              "own": "1", "swapped": "0", "pretrain_matching_steps": 100,
+              "final": {"data": "t.h5", "split": "test1", "own": "1111100000", "swapped": "1000000000",
+                        "attributes": {"pairs": 10, "on_a_bin": 0.9,
+                                       "same_as_target": {"colour": 0.9, "shape": 0.5, "pattern": 0.55}}}}
+    floors = [{"predictor": "random", "data": "t.h5", "own": [2, 10], "swapped": [2, 10], "own_bits": "1100000000"},
+              {"predictor": "hue-histogram", "data": "t.h5", "own": [4, 10], "swapped": [1, 10], "own_bits": "0000011110"},
+              {"predictor": "shape-pattern", "data": "t.h5", "own": [1, 10], "swapped": [1, 10], "own_bits": "1000000000"}]
+    assert training_switches(record) == ["trunk pretrained on appearance matching, 100 steps"]
+    table = final_markdown([record], floors)
+    assert "| vs best nothing-learned reader | chosen bin shares colour / shape / pattern |" in table
+    assert "| hue-histogram 40.0: 5 / 4, p = 1 | 90% / 50% / 55% | yes |" in table
+    # Without reader outcomes or attributes the table keeps its plain columns.
+    plain = {**record, "final": {k: v for k, v in record["final"].items() if k != "attributes"}}
+    assert "chosen bin" not in final_markdown([plain], floors[:1]) and "reader" not in final_markdown([plain], floors[:1])
+
+
+def test_each_section_writes_between_its_own_markers(tmp_path):
+    from learned.cli.factorial_table import markers
+
+    record = tmp_path / "r.jsonl"
+    record.write_text(json.dumps({"label": "c", "method": "daml", "head": "CL", "hue_bins": 0, "designed": [],
+                                  "switches": [], "inner_step": 0.005, "iterations": 2, "seed": 0, "data": "v.h5",
+                                  "own": "10", "swapped": "00"}) + "\n")
+    page = tmp_path / "page.md"
+    page.write_text("# Results\n\n<!-- factorial table: begin -->\nkept\n<!-- factorial table: end -->\n")
+    assert factorial_main(["--record", str(record), "--markdown", str(page), "--section", "conjunction"]) == 0
+    text = page.read_text()
+    (begin, end), (final_begin, _) = markers("conjunction")
+    assert "kept" in text and begin in text and end in text and final_begin in text
+    assert text.index(begin) < text.index("| c | CL | RGB | none |") < text.index(end)

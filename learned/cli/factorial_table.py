@@ -14,7 +14,14 @@ RUN/eval_own.json and RUN/eval_swapped.json:
 and, for the held-out-hue columns, the same into RUN/heldout_own.json and
 RUN/heldout_swapped.json on a validation split of held-out hues (make-demos --split test1 --seed 1).
 Once a cell's config is frozen, its final scores on the test split go into RUN/test1_own.json
-and RUN/test1_swapped.json (RUN/test3_*.json for MIL); the final table lists them by seed.
+and RUN/test1_swapped.json (RUN/test3_*.json for MIL); the final table lists them by seed. On
+the conjunction track, `eval-offline --predictor METHOD --checkpoint RUN --data TEST1.h5 --json
+RUN/test1_offline.json` adds which attributes the chosen bin shares with the target. A page can
+hold several such tables, one per record, each between the markers of its --section:
+
+    factorial-table --record results/factorial_64px_conjunction.jsonl \
+        --floors results/factorial_floors_64px_conjunction.jsonl --markdown docs/results.md \
+        --section conjunction --png docs/images/conjunction_curves.png
 """
 
 from __future__ import annotations
@@ -28,14 +35,21 @@ from learned.cli.messages import run_command
 from learned.config import HelpFormatter
 from perception.errors import UserError
 
-MARKERS = ("<!-- factorial table: begin -->", "<!-- factorial table: end -->")
 OWN, SWAPPED = "eval_own.json", "eval_swapped.json"
 # Optional: the same two scores on a validation split of held-out hues (make-demos --split test1 --seed 1).
 HELDOUT_OWN, HELDOUT_SWAPPED = "heldout_own.json", "heldout_swapped.json"
 # Optional: the final scoring on the method's test split (test1; test3 for MIL, whose demos are
 # the robot's), once the cell's config is frozen.
 FINAL = {"test1": ("test1_own.json", "test1_swapped.json"), "test3": ("test3_own.json", "test3_swapped.json")}
-FINAL_MARKERS = ("<!-- factorial final: begin -->", "<!-- factorial final: end -->")
+# eval-offline's document of the final split (conjunction track: which attributes the chosen
+# bin shares with the target), optional.
+FINAL_OFFLINE = {"test1": "test1_offline.json", "test3": "test3_offline.json"}
+
+
+def markers(section: str) -> tuple[tuple[str, str], tuple[str, str]]:
+    """The markers of a section's table and final table in the Markdown page."""
+    return ((f"<!-- {section} table: begin -->", f"<!-- {section} table: end -->"),
+            (f"<!-- {section} final: begin -->", f"<!-- {section} final: end -->"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,7 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--diagnose-pairs", type=int, default=64, help="pairs of --diagnose, spread over its tasks")
     parser.add_argument("--floors", type=Path, help="a floor-battery record of the same split, for the floor rows")
     parser.add_argument("--table", action="store_true", help="print the table")
-    parser.add_argument("--markdown", type=Path, metavar="PAGE.md", help="write the table between PAGE.md's factorial markers")
+    parser.add_argument("--markdown", type=Path, metavar="PAGE.md", help="write the table between PAGE.md's markers of "
+                        "--section")
+    parser.add_argument("--section", default="factorial", help="the markers' name in PAGE.md: <!-- SECTION table: "
+                        "begin --> and <!-- SECTION final: begin --> (one page holds the tables of several records)")
     parser.add_argument("--png", type=Path, help="draw every run's validation curve into this PNG")
     return parser
 
@@ -88,9 +105,14 @@ def main(argv=None) -> int:
             heldout = None
             if (run / HELDOUT_OWN).is_file() and (run / HELDOUT_SWAPPED).is_file():
                 heldout = tuple(json.loads((run / name).read_text()) for name in (HELDOUT_OWN, HELDOUT_SWAPPED))
-            final = next((tuple(json.loads((run / name).read_text()) for name in names)
-                          for names in FINAL.values() if all((run / name).is_file() for name in names)), None)
+            split = next((split for split, names in FINAL.items() if all((run / name).is_file() for name in names)), None)
+            final = tuple(json.loads((run / name).read_text()) for name in FINAL[split]) if split else None
             record = factorial.run_record(run, *documents, heldout=heldout, final=final)
+            if split and (run / FINAL_OFFLINE[split]).is_file():
+                offline = json.loads((run / FINAL_OFFLINE[split]).read_text())
+                attributes = (offline.get("metrics") or {}).get("chosen_bin_attributes")
+                if attributes:
+                    record["final"]["attributes"] = attributes
             from learned.training.runs import read_validation
 
             record["curve"] = [[v["step"], v["success"].get(record["main_head"])] for v in read_validation(run)]
@@ -115,8 +137,9 @@ def main(argv=None) -> int:
         if args.markdown:
             from learned.reporting.markdown import write_between_markers
 
-            write_between_markers(args.markdown, f"{MARKERS[0]}\n{table}\n{MARKERS[1]}", *MARKERS)
-            write_between_markers(args.markdown, f"{FINAL_MARKERS[0]}\n{final_table}\n{FINAL_MARKERS[1]}", *FINAL_MARKERS)
+            table_markers, final_markers = markers(args.section)
+            write_between_markers(args.markdown, f"{table_markers[0]}\n{table}\n{table_markers[1]}", *table_markers)
+            write_between_markers(args.markdown, f"{final_markers[0]}\n{final_table}\n{final_markers[1]}", *final_markers)
         if args.png:
             factorial.plot_curves(everything, args.png, floors)
 

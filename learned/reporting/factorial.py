@@ -20,6 +20,8 @@ from perception.errors import UserError
 
 # The floors that read no demo (the nothing-learned battery's others read it).
 DEMO_FREE = ("constant", "bin-centroid", "random", "random-cell")
+# The nothing-learned predictors of the battery that read the demo.
+READERS = ("color-match", "hue-histogram", "shape-pattern")
 # What MLMA-DAML++'s prototype variant switches on that no other method has.
 DESIGNED_PARTS = {"mlma-daml++": ("hue histogram", "object-hue prior", "prototype step", "corrector", "denoiser"),
                   "mlma-daml++c": ("hue histogram", "object-hue prior", "prototype step", "corrector", "denoiser"),
@@ -72,14 +74,16 @@ def run_record(run: Path, own: dict, swapped: dict, label: str | None = None, he
     return {
         "label": label or Path(run).name,
         "method": config["method"], "head": model.get("head", "+".join(config["heads"])),
-        "hue_bins": model.get("hue_bins", 0), "designed": list(DESIGNED_PARTS.get(config["method"], ())),
+        "hue_bins": model.get("hue_bins", 0), "designed": [part for part in DESIGNED_PARTS.get(config["method"], ())
+                     if part != "hue histogram" or model.get("hue_bins", 0)],
         "switches": switches_of(model),
         "inner_step": train["inner"]["step_size"], "inner_steps": train["inner"]["steps"],
         "outer_lr": train["outer_lr"], "iterations": train["iterations"], "batch": train["batch"],
         "seed": train["seed"], "channels": model["channels"], "resolution": model["resolution"],
         "split": settings.get("split"), "data": settings.get("data"), "main_head": head,
         "own": own_bits, "swapped": swapped_bits, "run": str(run),
-    } | ({"heldout": _scored(heldout, head)} if heldout else {}) | ({"final": _scored(final, head)} if final else {})
+    } | ({"pretrain_matching_steps": train["pretrain_matching_steps"]} if train.get("pretrain_matching_steps") else {}) \
+      | ({"heldout": _scored(heldout, head)} if heldout else {}) | ({"final": _scored(final, head)} if final else {})
 
 
 def _scored(documents: tuple[dict, dict], head: str) -> dict:
@@ -207,7 +211,7 @@ def paired_tests(records: list[dict], floors: list[dict]) -> list[str]:
     with_bits = [f for f in floors if f.get("own_bits")]
     references = []
     free = [f for f in with_bits if f["predictor"] in DEMO_FREE]
-    readers = [f for f in with_bits if f["predictor"] in ("color-match", "hue-histogram", "shape-pattern")]
+    readers = [f for f in with_bits if f["predictor"] in READERS]
     for group in (free, readers):
         if group:
             references.append(max(group, key=lambda f: f["own"][0]))
@@ -278,7 +282,10 @@ FACTORIAL_OUTER_LR = 1e-3
 def training_switches(record: dict) -> list[str]:
     """The training settings a run changes from the factorial config's, as switch names."""
     outer_lr = record.get("outer_lr", FACTORIAL_OUTER_LR)
-    return [] if outer_lr == FACTORIAL_OUTER_LR else [f"outer learning rate {outer_lr:g}"]
+    switches = [] if outer_lr == FACTORIAL_OUTER_LR else [f"outer learning rate {outer_lr:g}"]
+    if record.get("pretrain_matching_steps"):
+        switches.append(f"trunk pretrained on appearance matching, {record['pretrain_matching_steps']} steps")
+    return switches
 
 
 def cell_of(record: dict) -> tuple:
@@ -295,13 +302,26 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
     scored = [r for r in records if r.get("final")]
     if not scored:
         return "No run has a final score yet."
+    # Two optional columns: the row against the best nothing-learned demo reader of its split
+    # (where the floors carry that reader's per-pair outcomes), and which attributes the chosen
+    # bin shares with the target (conjunction-track runs scored with eval-offline).
+    finals = {r["final"]["data"] for r in scored}
+    with_readers = any(_best_reader(floors, data) for data in finals)
+    with_attributes = any(r["final"].get("attributes") for r in scored)
+    header = ["cell", "split", "seed", "own", "swapped", "gap", "best demo-free floor", "vs floor"]
+    header += ["vs best nothing-learned reader"] if with_readers else []
+    header += ["chosen bin shares colour / shape / pattern"] if with_attributes else []
     lines = [f"Final scoring on the test splits (seed 0 files), after each config was frozen. A seed reads the demo "
              f"when its own-demo success beats the split's best demo-free floor ({', '.join(DEMO_FREE)}) by at "
              f"least {READS_DEMO_MARGIN:.0f} points and its own - swapped gap is at least {READS_DEMO_MARGIN:.0f} "
              "points. vs floor: McNemar's exact test of the row (own demo) against that floor on the same pairs "
-             "(pairs only the row gets right / only the floor gets right, p).", "",
-             "| cell | split | seed | own | swapped | gap | best demo-free floor | vs floor | reads the demo |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "(pairs only the row gets right / only the floor gets right, p)"
+             + ("; the same against the best of the nothing-learned demo readers (" + ", ".join(READERS) + ")"
+                if with_readers else "")
+             + ("; the chosen bin (the bin nearest the goal, where within the success radius) shares the target's "
+                "colour, shape and pattern in these shares of the pairs that land on a bin (50% for an attribute "
+                "the row is blind to)" if with_attributes else "") + ".", "",
+             "| " + " | ".join(header + ["reads the demo"]) + " |", "|" + "---|" * (len(header) + 1)]
     cells: dict[tuple, list[dict]] = {}
     for r in scored:
         cells.setdefault(cell_of(r), []).append(r)
@@ -322,11 +342,31 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
             passed += reads
             low, high = wilson_interval(final["own"].count("1"), len(final["own"]))
             shown_floor = f"{best['predictor']} {floor_rate:.1f}" if best else "not recorded"
+            extra = []
+            if with_readers:
+                reader = _best_reader(floors, final["data"])
+                if reader and len(reader["own_bits"]) == len(final["own"]):
+                    only_row, only_floor, p = mcnemar_exact(final["own"], reader["own_bits"])
+                    extra.append(f"{reader['predictor']} {rate(reader['own_bits']):.1f}: {only_row} / {only_floor}, p = {p:.2g}")
+                else:
+                    extra.append("")
+            if with_attributes:
+                attributes = final.get("attributes")
+                shares = (attributes or {}).get("same_as_target", {})
+                extra.append(" / ".join("-" if shares.get(name) is None else f"{100 * shares[name]:.0f}%"
+                                        for name in ("colour", "shape", "pattern")) if attributes else "")
             lines.append(f"| {_cell_name(r)} | {final['split']} ({len(final['own'])} pairs) | {r['seed']} | "
                          f"{own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | {swapped:.1f} | {own - swapped:+.1f} | "
-                         f"{shown_floor} | {versus} | {'yes' if reads else 'no'} |")
+                         f"{shown_floor} | {versus} | " + "".join(f"{cell} | " for cell in extra)
+                         + f"{'yes' if reads else 'no'} |")
         summary.append(f"- {_cell_name(runs[0])}: {passed} of {len(runs)} seeds read the demo.")
     return "\n".join(lines + [""] + summary)
+
+
+def _best_reader(floors: list[dict], data: str) -> dict | None:
+    """The best nothing-learned demo reader scored on `data` with per-pair outcomes, if any."""
+    readers = [f for f in floors if f["predictor"] in READERS and f.get("data") == data and f.get("own_bits")]
+    return max(readers, key=lambda f: f["own"][0] / f["own"][1]) if readers else None
 
 
 def _cell_name(record: dict) -> str:
