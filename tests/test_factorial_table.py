@@ -43,6 +43,23 @@ def test_a_scored_run_becomes_a_record_and_a_table(tmp_path, capsys):
     assert len(row["own"]) == len(row["swapped"]) == 6 and set(row["own"]) <= {"0", "1"}
     assert [step for step, _ in row["curve"]] == [1, 2]
     assert row["diagnostics"]["head"] == "C" and 0 <= row["diagnostics"]["same_cell_when_swapped"] <= 1
+    # An eval-offline document of the final split joins the record only if it scored the final
+    # scores' pairs, with the run's own demos.
+    from stack.cli.eval_offline import main as offline_main
+
+    for name in ("own", "swapped"):
+        (run / f"test1_{name}.json").write_text((run / f"eval_{name}.json").read_text())
+    assert offline_main(["--predictor", "daml", "--checkpoint", str(run), "--data", str(data),
+                         "--json", str(run / "test1_offline.json")]) == 0
+    offline = json.loads((run / "test1_offline.json").read_text())
+    (run / "test1_offline.json").write_text(json.dumps({**offline, "settings": {**offline["settings"], "swap_demos": True}}))
+    capsys.readouterr()
+    assert factorial_main(["--run", str(run), "--record", str(tmp_path / "other.jsonl")]) == 2
+    assert "not the final scoring's eval-offline run: swapped demos" in capsys.readouterr().err
+    (run / "test1_offline.json").write_text(json.dumps(offline))
+    assert factorial_main(["--run", str(run), "--record", str(record), "--diagnose", str(data), "--diagnose-pairs", "4"]) == 0
+    (row,) = read_records(record)
+    assert row["final"]["own"] == row["own"] and "attributes" not in row["final"]  # a paper-track split has none
     page = tmp_path / "page.md"
     page.write_text("# Results\n")
     capsys.readouterr()
@@ -141,10 +158,10 @@ def test_the_final_table_tests_against_the_best_reader_and_shows_the_chosen_bins
     floors = [{"predictor": "random", "data": "t.h5", "own": [2, 10], "swapped": [2, 10], "own_bits": "1100000000"},
               {"predictor": "hue-histogram", "data": "t.h5", "own": [4, 10], "swapped": [1, 10], "own_bits": "0000011110"},
               {"predictor": "shape-pattern", "data": "t.h5", "own": [1, 10], "swapped": [1, 10], "own_bits": "1000000000"}]
-    assert training_switches(record) == ["trunk pretrained on appearance matching, 100 steps"]
+    assert training_switches(record) == ["pretrained on appearance matching (100 steps)"]
     table = final_markdown([record], floors)
     assert "| vs best nothing-learned reader | chosen bin shares colour / shape / pattern |" in table
-    assert "| hue-histogram 40.0: 5 / 4, p = 1 | 90% / 50% / 55% | yes |" in table
+    assert "| hue-histogram 40.0: 5 / 4, p = 1 | 90% / 50% / 55% (90%) | yes |" in table
     # Without reader outcomes or attributes the table keeps its plain columns.
     plain = {**record, "final": {k: v for k, v in record["final"].items() if k != "attributes"}}
     assert "chosen bin" not in final_markdown([plain], floors[:1]) and "reader" not in final_markdown([plain], floors[:1])
@@ -164,3 +181,28 @@ def test_each_section_writes_between_its_own_markers(tmp_path):
     (begin, end), (final_begin, _) = markers("conjunction")
     assert "kept" in text and begin in text and end in text and final_begin in text
     assert text.index(begin) < text.index("| c | CL | RGB | none |") < text.index(end)
+
+
+def test_a_record_names_what_its_run_turned_on(tmp_path):
+    from learned.reporting.factorial import run_record, training_switches
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({
+        "method": "mlma-daml++", "heads": ["F", "C"],
+        "model": {"channels": 8, "resolution": 32, "hue_bins": 0, "appearance_matching": 1.0},
+        "train": {"inner": {"step_size": 50.0, "steps": 1}, "outer_lr": 1e-3, "iterations": 2, "batch": 2, "seed": 0,
+                  "pretrain_matching_steps": 10, "pretrain_batch": 4}}))
+    document = {"settings": {"data": "v.h5", "split": "train"}, "records": [{"query": 1, "success": {"C": True}}]}
+    record = run_record(run, document, document)
+    assert "hue histogram" not in record["designed"] and "prototype step" in record["designed"]
+    assert record["switches"] == ["appearance matching 1 (auxiliary)"]
+    assert training_switches(record) == ["pretrained on appearance matching (10 steps, batch 4)"]
+
+
+@pytest.mark.parametrize("section", ["closed-loop", "Conjunction", "a -->"])
+def test_a_section_that_would_take_other_markers_is_refused(tmp_path, capsys, section):
+    record = tmp_path / "r.jsonl"
+    record.write_text("")
+    assert factorial_main(["--record", str(record), "--section", section]) == 2
+    assert "--section" in capsys.readouterr().err

@@ -16,11 +16,12 @@ RUN/heldout_swapped.json on a validation split of held-out hues (make-demos --sp
 Once a cell's config is frozen, its final scores on the test split go into RUN/test1_own.json
 and RUN/test1_swapped.json (RUN/test3_*.json for MIL); the final table lists them by seed. On
 the conjunction track, `eval-offline --predictor METHOD --checkpoint RUN --data TEST1.h5 --json
-RUN/test1_offline.json` adds which attributes the chosen bin shares with the target. A page can
-hold several such tables, one per record, each between the markers of its --section:
+RUN/test1_offline.json` (RUN/test3_offline.json for MIL) adds which attributes the chosen bin
+shares with the target. A page can hold several such tables, one per record, each between the
+markers of its --section:
 
-    factorial-table --record results/factorial_64px_conjunction.jsonl \
-        --floors results/factorial_floors_64px_conjunction.jsonl --markdown docs/results.md \
+    factorial-table --record results/factorial_64px_conjunction.jsonl \\
+        --floors results/factorial_floors_64px_conjunction.jsonl --markdown docs/results.md \\
         --section conjunction --png docs/images/conjunction_curves.png
 """
 
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -89,11 +91,43 @@ def diagnose(run: Path, data_path: Path, count: int) -> dict:
     return adaptation_diagnostics(model, data, pairs, domain, train.inner)
 
 
+def final_attributes(path: Path, record: dict) -> dict | None:
+    """The chosen-bin attributes of an eval-offline document of the run's final split, refused
+    unless it scored the same pairs as the final scores, with the run's own demos and main head,
+    and got each pair as they did."""
+    offline = json.loads(path.read_text())
+    settings, final = offline.get("settings", {}), record["final"]
+    outcomes = "".join("1" if r["success"] else "0" for r in offline.get("records") or [])
+    problems = [what for what, bad in (
+        (f"another split ({settings.get('data')}, not {final['data']})", settings.get("data") != final["data"]),
+        ("swapped demos", bool(settings.get("swap_demos"))),
+        (f"--limit {settings.get('limit')}", settings.get("limit") is not None),
+        (f"head {settings.get('head')}, not the main head {record['main_head']}",
+         settings.get("head") not in (None, record["main_head"])),
+        ("per-pair outcomes other than the final scores'", outcomes != final["own"])) if bad]
+    if problems:
+        raise UserError(f"{path} is not the final scoring's eval-offline run: {'; '.join(problems)} "
+                        "(score it with eval-offline --predictor METHOD --checkpoint RUN --data SPLIT.h5 --json FILE)")
+    return (offline.get("metrics") or {}).get("chosen_bin_attributes")
+
+
+# The markers other generators write into docs/results.md, which a section must not take.
+TAKEN_SECTIONS = ("closed-loop", "schema-2")
+
+
+def check_section(section: str) -> str:
+    if not re.fullmatch(r"[a-z0-9_-]+", section) or section in TAKEN_SECTIONS or section.startswith("closed-loop"):
+        raise UserError(f"--section '{section}': give lower-case letters, digits, '_' or '-', and not the name of "
+                        f"another generator's markers ({', '.join(TAKEN_SECTIONS)})")
+    return section
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from learned.reporting import factorial
 
     def body():
+        check_section(args.section)
         records = []
         for run in args.run:
             documents = []
@@ -109,8 +143,7 @@ def main(argv=None) -> int:
             final = tuple(json.loads((run / name).read_text()) for name in FINAL[split]) if split else None
             record = factorial.run_record(run, *documents, heldout=heldout, final=final)
             if split and (run / FINAL_OFFLINE[split]).is_file():
-                offline = json.loads((run / FINAL_OFFLINE[split]).read_text())
-                attributes = (offline.get("metrics") or {}).get("chosen_bin_attributes")
+                attributes = final_attributes(run / FINAL_OFFLINE[split], record)
                 if attributes:
                     record["final"]["attributes"] = attributes
             from learned.training.runs import read_validation

@@ -82,7 +82,8 @@ def run_record(run: Path, own: dict, swapped: dict, label: str | None = None, he
         "seed": train["seed"], "channels": model["channels"], "resolution": model["resolution"],
         "split": settings.get("split"), "data": settings.get("data"), "main_head": head,
         "own": own_bits, "swapped": swapped_bits, "run": str(run),
-    } | ({"pretrain_matching_steps": train["pretrain_matching_steps"]} if train.get("pretrain_matching_steps") else {}) \
+    } | ({"pretrain_matching_steps": train["pretrain_matching_steps"], "pretrain_batch": train.get("pretrain_batch")}
+         if train.get("pretrain_matching_steps") else {}) \
       | ({"heldout": _scored(heldout, head)} if heldout else {}) | ({"final": _scored(final, head)} if final else {})
 
 
@@ -284,7 +285,8 @@ def training_switches(record: dict) -> list[str]:
     outer_lr = record.get("outer_lr", FACTORIAL_OUTER_LR)
     switches = [] if outer_lr == FACTORIAL_OUTER_LR else [f"outer learning rate {outer_lr:g}"]
     if record.get("pretrain_matching_steps"):
-        switches.append(f"trunk pretrained on appearance matching, {record['pretrain_matching_steps']} steps")
+        batch = f", batch {record['pretrain_batch']}" if record.get("pretrain_batch") else ""
+        switches.append(f"pretrained on appearance matching ({record['pretrain_matching_steps']} steps{batch})")
     return switches
 
 
@@ -298,7 +300,9 @@ def cell_of(record: dict) -> tuple:
 def final_markdown(records: list[dict], floors: list[dict]) -> str:
     """The final scores: each frozen cell's seeds on its test split (own, swapped, gap), the
     best demo-free floor of that split, McNemar's test against it on the same pairs, and how
-    many seeds meet the criterion (own >= floor + 15 points and gap >= 15 points)."""
+    many seeds meet the criterion (own >= floor + 15 points and gap >= 15 points); where the
+    floors hold a nothing-learned demo reader of that split, the test against the best of them,
+    and where the records carry them, which attributes the chosen bin shares with the target."""
     scored = [r for r in records if r.get("final")]
     if not scored:
         return "No run has a final score yet."
@@ -306,7 +310,7 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
     # (where the floors carry that reader's per-pair outcomes), and which attributes the chosen
     # bin shares with the target (conjunction-track runs scored with eval-offline).
     finals = {r["final"]["data"] for r in scored}
-    with_readers = any(_best_reader(floors, data) for data in finals)
+    with_readers = any(_best_reader(floors, data) and _best_reader(floors, data).get("own_bits") for data in finals)
     with_attributes = any(r["final"].get("attributes") for r in scored)
     header = ["cell", "split", "seed", "own", "swapped", "gap", "best demo-free floor", "vs floor"]
     header += ["vs best nothing-learned reader"] if with_readers else []
@@ -318,9 +322,9 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
              "(pairs only the row gets right / only the floor gets right, p)"
              + ("; the same against the best of the nothing-learned demo readers (" + ", ".join(READERS) + ")"
                 if with_readers else "")
-             + ("; the chosen bin (the bin nearest the goal, where within the success radius) shares the target's "
-                "colour, shape and pattern in these shares of the pairs that land on a bin (50% for an attribute "
-                "the row is blind to)" if with_attributes else "") + ".", "",
+             + ("; of the pairs whose goal lies within 8 cm of a bin centre (their share in brackets), the share "
+                "whose nearest bin has the target's colour / shape / pattern (about 50% for an attribute the row "
+                "does not read: each scene holds two values of each)" if with_attributes else "") + ".", "",
              "| " + " | ".join(header + ["reads the demo"]) + " |", "|" + "---|" * (len(header) + 1)]
     cells: dict[tuple, list[dict]] = {}
     for r in scored:
@@ -344,17 +348,9 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
             shown_floor = f"{best['predictor']} {floor_rate:.1f}" if best else "not recorded"
             extra = []
             if with_readers:
-                reader = _best_reader(floors, final["data"])
-                if reader and len(reader["own_bits"]) == len(final["own"]):
-                    only_row, only_floor, p = mcnemar_exact(final["own"], reader["own_bits"])
-                    extra.append(f"{reader['predictor']} {rate(reader['own_bits']):.1f}: {only_row} / {only_floor}, p = {p:.2g}")
-                else:
-                    extra.append("")
+                extra.append(_versus_reader(final, floors))
             if with_attributes:
-                attributes = final.get("attributes")
-                shares = (attributes or {}).get("same_as_target", {})
-                extra.append(" / ".join("-" if shares.get(name) is None else f"{100 * shares[name]:.0f}%"
-                                        for name in ("colour", "shape", "pattern")) if attributes else "")
+                extra.append(_attributes_cell(final.get("attributes")))
             lines.append(f"| {_cell_name(r)} | {final['split']} ({len(final['own'])} pairs) | {r['seed']} | "
                          f"{own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | {swapped:.1f} | {own - swapped:+.1f} | "
                          f"{shown_floor} | {versus} | " + "".join(f"{cell} | " for cell in extra)
@@ -364,9 +360,32 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
 
 
 def _best_reader(floors: list[dict], data: str) -> dict | None:
-    """The best nothing-learned demo reader scored on `data` with per-pair outcomes, if any."""
-    readers = [f for f in floors if f["predictor"] in READERS and f.get("data") == data and f.get("own_bits")]
+    """The best nothing-learned demo reader scored on `data`, if any."""
+    readers = [f for f in floors if f["predictor"] in READERS and f.get("data") == data]
     return max(readers, key=lambda f: f["own"][0] / f["own"][1]) if readers else None
+
+
+def _versus_reader(final: dict, floors: list[dict]) -> str:
+    reader = _best_reader(floors, final["data"])
+    if reader is None:
+        return "not recorded"
+    shown = f"{reader['predictor']} {100.0 * reader['own'][0] / reader['own'][1]:.1f}"
+    if not reader.get("own_bits"):
+        return f"{shown}: no per-pair outcomes"
+    if len(reader["own_bits"]) != len(final["own"]):
+        return f"{shown}: other pairs"
+    only_row, only_floor, p = mcnemar_exact(final["own"], reader["own_bits"])
+    return f"{shown}: {only_row} / {only_floor}, p = {p:.2g}"
+
+
+def _attributes_cell(attributes: dict | None) -> str:
+    if not attributes:
+        return "not scored"
+    if not attributes.get("on_a_bin"):
+        return "no goal on a bin"
+    shares = attributes["same_as_target"]
+    return (" / ".join(f"{100 * shares[name]:.0f}%" for name in ("colour", "shape", "pattern"))
+            + f" ({100 * attributes['on_a_bin']:.0f}%)")
 
 
 def _cell_name(record: dict) -> str:
