@@ -1,13 +1,15 @@
 """Can a bin's shape and floor pattern be read at all from a split's frames? A supervised
 probe, no meta-learning: a small CNN classifies the shape and, separately, the pattern of
 crops centred on each bin (its centre projected with the camera's K and X_WC), trained on the
-train split's bins and scored on a test split's. Colour is jittered in training, so the probe
-must read the outline and the floor, not the hue. Prints a results document
-(docs/results_schema.md); docs/results.md quotes it beside the learned rows of the
-conjunction track.
+train split's bins and scored on a test split's. The test split's hues are held out of
+training and a bin's colour is drawn independently of its shape and pattern, so a probe that
+scores above the majority class on test1 reads the outline and the floor, not the hue (a
+per-channel gain on the training crops also keeps it from keying on exact RGB values).
+Prints a results document (docs/results_schema.md); docs/results.md quotes the two records
+beside the learned rows of the conjunction track.
 
     .venv/bin/python bench/probe_conjunction_legibility.py --train data64/conjunction_train.h5 \\
-        --test data64/conjunction_test1.h5 --frame query --out results/bench/legibility_64px.json
+        --test data64/conjunction_test1.h5 --frame query --out results/bench/legibility_64px_query.json
 """
 
 from __future__ import annotations
@@ -28,7 +30,6 @@ from perception.calibration import CameraCalibration
 from stack.benchmark.conjunction import PATTERNS, SHAPES
 
 # The bins' centres are projected at half their height: the middle of what the camera sees of them.
-PROJECTED_HEIGHT = 0.04
 FRAMES = {"query": ("query_frame", "robot"), "demo": ("human_frames", "human")}
 
 
@@ -46,8 +47,9 @@ def bin_crops(path: Path, frame: str, half: int) -> tuple[torch.Tensor, torch.Te
             height, width = image.shape[:2]
             calibration = CameraCalibration(episode[f"{camera}_camera_K"], episode[f"{camera}_camera_X_WC"], width, height)
             padded = np.pad(image, ((half, half), (half, half), (0, 0)))
-            for pose, shape, pattern in zip(episode["bins_pose"], episode["bins_shape"], episode["bins_pattern"]):
-                u, v = np.round(calibration.world_to_pixel(np.array([pose[0], pose[1], PROJECTED_HEIGHT]))).astype(int)
+            for pose, size, shape, pattern in zip(episode["bins_pose"], episode["bins_size"], episode["bins_shape"],
+                                                  episode["bins_pattern"]):
+                u, v = np.round(calibration.world_to_pixel(np.array([pose[0], pose[1], size[2] / 2]))).astype(int)
                 if not (0 <= u < width and 0 <= v < height):
                     continue
                 crops.append(padded[v : v + 2 * half, u : u + 2 * half])
@@ -87,7 +89,10 @@ def probe(train: tuple, test: tuple, half: int, classes: int, epochs: int, seed:
         accuracy = float((model(x_test).argmax(1) == y_test).float().mean())
         fit = float((model(x_train[:2000]).argmax(1) == y_train[:2000]).float().mean())
     majority = float(np.bincount(y_test.numpy()).max() / len(y_test))
-    return {"test_accuracy": accuracy, "train_accuracy": fit, "majority_class": majority}
+    # The values the splits hold (train and test1 hold four of each attribute's five; the fifth
+    # is test4's held-out value): chance is one in that many.
+    present = sorted(set(y_train.tolist()) | set(y_test.tolist()))
+    return {"test_accuracy": accuracy, "train_accuracy": fit, "majority_class": majority, "values_present": len(present)}
 
 
 def main() -> None:
