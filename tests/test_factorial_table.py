@@ -206,3 +206,19 @@ def test_a_section_that_would_take_other_markers_is_refused(tmp_path, capsys, se
     record.write_text("")
     assert factorial_main(["--record", str(record), "--section", section]) == 2
     assert "--section" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("record, floors, section", [
+    ("factorial_64px.jsonl", "factorial_floors_64px.jsonl", None),
+    ("factorial_64px_conjunction.jsonl", "factorial_floors_64px_conjunction.jsonl", "conjunction")])
+def test_the_committed_tables_regenerate_from_their_records(tmp_path, record, floors, section):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    committed = (root / "docs/results.md").read_text()
+    page = tmp_path / "results.md"
+    page.write_text(committed)
+    argv = ["--record", str(root / "results" / record), "--floors", str(root / "results" / floors),
+            "--markdown", str(page)] + (["--section", section] if section else [])
+    assert factorial_main(argv) == 0
+    assert page.read_text() == committed
