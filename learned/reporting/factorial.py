@@ -248,10 +248,12 @@ def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = Non
     colours = plt.get_cmap("tab20")
     main_data = _main_data(records)
     for index, r in enumerate(records):
-        colour = colours(index % 20)
+        # 20 colours, then the same colours dashed, then dotted: no two runs share a line.
+        colour, style = colours(index % 20), ("-", "--", ":")[(index // 20) % 3]
         curve = [(step, 100 * value) for step, value in r.get("curve", []) if value is not None]
         if curve:
-            axis.plot(*zip(*curve), color=colour, marker=".", label=f"{r['label']} seed {r['seed']}")
+            axis.plot(*zip(*curve), color=colour, linestyle=style, marker=".",
+                      label=f"{r['label']} seed {r['seed']}")
         axis.scatter([r["iterations"]], [rate(r["own"])], color=colour, marker="o", zorder=3)
         axis.scatter([r["iterations"]], [rate(r["swapped"])], color=colour, marker="x", zorder=3)
     for floor in [f for f in floors or [] if f.get("data") == main_data]:
@@ -262,10 +264,11 @@ def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = Non
     axis.set_title("Learning curves (line: validation pairs during training; o own demo, x swapped demo, all pairs)")
     axis.set_ylim(0, 100)
     axis.grid(alpha=0.3)
-    axis.legend(fontsize=7, loc="upper left")
-    figure.tight_layout()
+    # Beside the panel, so that it hides no curve; a column per 30 runs.
+    axis.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1), borderaxespad=0,
+                ncol=1 + (len(records) - 1) // 30)
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
+    figure.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(figure)
 
 
