@@ -2,6 +2,7 @@
 table and learning curves are regenerated from the record alone."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -10,6 +11,8 @@ from learned.cli.meta_eval import main as eval_main
 from learned.cli.meta_train import train_main
 from learned.reporting.factorial import mcnemar_exact, read_records
 from stack.cli.make_demos import main as make_demos
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_mcnemar_exact_counts_discordant_pairs_and_is_two_sided():
@@ -212,13 +215,10 @@ def test_a_section_that_would_take_other_markers_is_refused(tmp_path, capsys, se
     ("factorial_64px.jsonl", "factorial_floors_64px.jsonl", None),
     ("factorial_64px_conjunction.jsonl", "factorial_floors_64px_conjunction.jsonl", "conjunction")])
 def test_the_committed_tables_regenerate_from_their_records(tmp_path, record, floors, section):
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    committed = (root / "docs/results.md").read_text()
+    committed = (ROOT / "docs/results.md").read_text()
     page = tmp_path / "results.md"
     page.write_text(committed)
-    argv = ["--record", str(root / "results" / record), "--floors", str(root / "results" / floors),
+    argv = ["--record", str(ROOT / "results" / record), "--floors", str(ROOT / "results" / floors),
             "--markdown", str(page)] + (["--section", section] if section else [])
     assert factorial_main(argv) == 0
     assert page.read_text() == committed

@@ -248,8 +248,9 @@ def plot_curves(records: list[dict], path: Path, floors: list[dict] | None = Non
     colours = plt.get_cmap("tab20")
     main_data = _main_data(records)
     for index, r in enumerate(records):
-        # 20 colours, then the same colours dashed, then dotted: no two runs share a line.
-        colour, style = colours(index % 20), ("-", "--", ":")[(index // 20) % 3]
+        # 20 colours, then the same colours dashed, dotted, dash-dotted: the first 80 runs each
+        # get a line of their own.
+        colour, style = colours(index % 20), ("-", "--", ":", "-.")[(index // 20) % 4]
         curve = [(step, 100 * value) for step, value in r.get("curve", []) if value is not None]
         if curve:
             axis.plot(*zip(*curve), color=colour, linestyle=style, marker=".",
