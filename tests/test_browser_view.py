@@ -12,6 +12,7 @@ import pytest
 
 from stack.cli.pick_to_bin import main as pick_to_bin
 from stack.reporting.browser_view import (
+    BrowserError,
     changed_fraction,
     find_chromium,
     hue_retention,
@@ -77,3 +78,13 @@ def test_a_hidden_layer_starts_unticked(chromium, tmp_path):
                         "--html", str(html), "--hide-layer", "planned_path"]) == 0
     report = layer_switch_report(html, ["planned_path", "goal"])
     assert report["planned_path"]["shown_before"] is False and report["goal"]["shown_before"] is True
+
+
+def test_a_page_that_is_not_a_recording_fails_in_one_line(chromium, tmp_path):
+    page = tmp_path / "plain.html"
+    page.write_text("<html><body><p>no viewer here</p></body></html>")
+    with pytest.raises(BrowserError, match="failed to settle: ReferenceError: viewer is not defined"):
+        screenshot(page, tmp_path / "plain.png", timeout_s=60)
+    with pytest.raises(BrowserError, match="is not a saved Meshcat recording"):
+        (tmp_path / "empty.html").write_text("")
+        screenshot(tmp_path / "empty.html", tmp_path / "empty.png")
