@@ -6,7 +6,7 @@ import itertools
 import pytest
 import torch
 
-from learned.methods.base import SupportLabels
+from learned.methods.base import MetaModel, SupportLabels
 from learned.methods.registry import build_model, inner_step_size
 from learned.training.maml import InnerLoopConfig, module_params
 from learned.training.train import adapt_to_demo, meta_loss
@@ -214,12 +214,12 @@ def test_appearance_matching_pulls_the_demo_s_target_towards_the_query_s_and_tra
     # In the meta-loss, and it falls with training.
     inner = InnerLoopConfig(step_size=50.0, adapted=model.adapted_parameter_names())
     optimiser = torch.optim.Adam(model.parameters(), 1e-2)
-    pair = [float(model.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1]))]
+    pair = [model.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1]).item()]
     for _ in range(15):
         optimiser.zero_grad()
         meta_loss(model, batch, inner).backward()
         optimiser.step()
-    pair.append(float(model.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1])))
+    pair.append(model.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1]).item())
     assert pair[-1] < pair[0], pair
     plain = build_model("mlma-daml++", **options)
     assert not plain.has_pair_loss and plain.pair_loss(batch.query[:1], batch.support[0], labels, batch.cell_index[:1]) == 0
@@ -227,3 +227,42 @@ def test_appearance_matching_pulls_the_demo_s_target_towards_the_query_s_and_tra
         build_model("mlma-daml++", resolution=R, appearance_matching=-1.0)
     with pytest.raises(TypeError):  # a field of the MLMA methods only
         build_model("daml", resolution=R, appearance_matching=1.0)
+
+
+def test_attribute_supervision_trains_the_trunk_on_each_bin_s_shape_and_pattern():
+    torch.manual_seed(0)
+    options = dict(resolution=R, channels=8, colour_corrected_demos=False)
+    model = build_model("mlma-daml++", **options, attribute_supervision=1.0)
+    batch = _batch(tasks=3)
+    assert model.has_attribute_loss and not model.has_pair_loss
+    bins = batch.bins.task(0)
+    loss = model.attribute_loss(batch.query[:1], bins.query_cells, bins.query_attributes)
+    assert loss > 0
+    loss.backward()
+    assert model.trunk[0].conv.weight.grad is not None and model.prototypes[0].grad is None
+    model.zero_grad(set_to_none=True)
+    # No bin in view, or no attribute known: nothing to supervise.
+    assert model.attribute_loss(batch.query[:1], torch.full((8,), -1), bins.query_attributes) == 0
+    assert model.attribute_loss(batch.query[:1], bins.query_cells, torch.full((8, 2), -1)) == 0
+    # Its shared-feature sum equals the losses one by one.
+    both = build_model("mlma-daml++", **options, attribute_supervision=1.0, appearance_matching=1.0)
+    args = (batch.query[:1], batch.support[0], batch.support_labels.task(0), batch.cell_index[:1], bins)
+    torch.testing.assert_close(both.auxiliary_loss(*args), MetaModel.auxiliary_loss(both, *args))
+    # In the meta-loss (query and demo), and it falls with training.
+    inner = InnerLoopConfig(step_size=50.0, adapted=model.adapted_parameter_names())
+    optimiser = torch.optim.Adam(model.parameters(), 1e-2)
+    seen = [model.attribute_loss(batch.query[:1], bins.query_cells, bins.query_attributes).item()]
+    for _ in range(15):
+        optimiser.zero_grad()
+        meta_loss(model, batch, inner).backward()
+        optimiser.step()
+    seen.append(model.attribute_loss(batch.query[:1], bins.query_cells, bins.query_attributes).item())
+    assert seen[-1] < seen[0], seen
+    plain = build_model("mlma-daml++", **options)
+    assert not plain.has_attribute_loss
+    assert plain.attribute_loss(batch.query[:1], bins.query_cells, bins.query_attributes) == 0
+    assert "attribute_classifier.weight" not in plain.state_dict()  # checkpoints without it load as before
+    with pytest.raises(UserError, match="loss weight"):
+        build_model("mlma-daml++", resolution=R, attribute_supervision=-1.0)
+    with pytest.raises(TypeError):  # a field of the MLMA methods only
+        build_model("daml", resolution=R, attribute_supervision=1.0)

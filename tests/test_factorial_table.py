@@ -162,6 +162,8 @@ def test_the_final_table_tests_against_the_best_reader_and_shows_the_chosen_bins
               {"predictor": "hue-histogram", "data": "t.h5", "own": [4, 10], "swapped": [1, 10], "own_bits": "0000011110"},
               {"predictor": "shape-pattern", "data": "t.h5", "own": [1, 10], "swapped": [1, 10], "own_bits": "1000000000"}]
     assert training_switches(record) == ["pretrained on appearance matching (100 steps)"]
+    both = {**record, "switches": ["appearance matching 1 (auxiliary)", "attribute supervision 1 (auxiliary)"]}
+    assert training_switches(both) == ["pretrained on appearance matching and attribute supervision (100 steps)"]
     table = final_markdown([record], floors)
     assert "| vs best nothing-learned reader | chosen bin shares colour / shape / pattern |" in table
     assert "| hue-histogram 40.0: 5 / 4, p = 1 | 90% / 50% / 55% (90%) | yes |" in table

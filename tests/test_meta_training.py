@@ -225,3 +225,23 @@ def test_a_new_run_that_fails_leaves_no_lock_and_can_be_retried(tiny_train, tmp_
     assert "robot demo" in capsys.readouterr().err
     assert not (run / LOCK_FILE).exists()
     _train(tiny_train, run, 2)  # the same directory, a new run
+
+
+def test_a_split_s_bins_are_labelled_for_attribute_supervision_and_pretraining_reads_them(tiny_train, tmp_path, capsys):
+    from learned.data.task_data import TaskData
+
+    data = TaskData.load(tiny_train)
+    count = data.bin_attributes.shape[1]
+    assert data.bin_cells["query"].shape == data.bin_cells["human"].shape == (len(data.queries), count)
+    assert (data.bin_attributes[:, :, 0] >= 0).any(axis=1).all()  # every scene's bins have a known shape
+    # The target bin's cell, taken at half the bin's height, is the query's target cell in most scenes.
+    agree = [data.cell_index[i] in data.bin_cells["query"][i] for i in range(len(data.queries))]
+    assert np.mean(agree) >= 0.5, agree
+    _train(tiny_train, tmp_path / "run", 2, ["--model-option", "attribute_supervision=1.0",
+                                             "--pretrain-matching-steps", "2", "--pretrain-batch", "2"])
+    config = json.loads((tmp_path / "run/config.json").read_text())
+    assert config["model"]["attribute_supervision"] == 1.0 and config["train"]["pretrain_matching_steps"] == 2
+    assert "attribute_classifier.weight" in load_file(str(tmp_path / "run/model.safetensors"))
+    assert train_main(["--data", str(tiny_train), "--out", str(tmp_path / "streamed"), "--iterations", "1",
+                       "--model-option", "attribute_supervision=1.0", "--loader-workers", "1"]) == 2
+    assert "attribute_supervision reads each bin's labels" in capsys.readouterr().err

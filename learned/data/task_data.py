@@ -10,7 +10,7 @@ import torch
 
 from learned.data.dataset import open_dataset
 from learned.training.evaluation import evaluation_pairs
-from learned.methods.base import SupportLabels
+from learned.methods.base import BinLabels, SupportLabels
 from perception.calibration import CameraCalibration
 from perception.corruption_levels import (
     GAUSSIAN_SIGMA,
@@ -21,6 +21,7 @@ from perception.corruption_levels import (
 )
 from perception.grid import cell_index, world_to_cell
 from perception.errors import UserError
+from stack.benchmark.conjunction import PATTERNS, SHAPES
 
 
 @dataclasses.dataclass
@@ -39,6 +40,10 @@ class TaskData:
     robot_K: np.ndarray  # E x 3 x 3
     robot_X_WC: np.ndarray  # E x 4 x 4
     pairs: list[tuple[int, int]]  # evaluation pairs (support, query)
+    # Each bin's grid cell per frame kind ("query"; "human", "robot": the demo cameras), E x N,
+    # -1 out of view or past a scene's bins; and its shape and pattern indices, E x N x 2.
+    bin_cells: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    bin_attributes: np.ndarray | None = None
 
     @staticmethod
     def load(path) -> TaskData:
@@ -69,6 +74,8 @@ class TaskData:
             robot_K=np.stack([e["robot_camera_K"] for e in episodes]),
             robot_X_WC=np.stack([e["robot_camera_X_WC"] for e in episodes]),
             pairs=pairs,
+            bin_cells=_bin_cells(episodes, resolution, grid),
+            bin_attributes=_bin_attributes(episodes),
         )
 
     @staticmethod
@@ -103,6 +110,8 @@ class TaskData:
             robot_K=np.concatenate([p.robot_K for p in parts]),
             robot_X_WC=np.concatenate([p.robot_X_WC for p in parts]),
             pairs=[(s + o, q + o) for p, o in zip(parts, offsets) for s, q in p.pairs],
+            bin_cells={kind: _padded([p.bin_cells[kind] for p in parts]) for kind in first.bin_cells},
+            bin_attributes=_padded([p.bin_attributes for p in parts]),
         )
 
     def scenes_by_task(self, domain: str) -> dict[int, np.ndarray]:
@@ -125,6 +134,43 @@ def _demo_cell(episode: dict, domain: str, resolution: int, grid_size: int) -> i
         return -1
 
 
+def _bin_cells(episodes: list[dict], resolution: int, grid_size: int) -> dict[str, np.ndarray]:
+    """Each bin's grid cell, its centre taken at half its height, in each camera's frame."""
+    count = max(len(e["bins_pose"]) for e in episodes)
+    cells = {}
+    for kind, camera in (("query", "robot"), ("human", "human"), ("robot", "robot")):
+        table = np.full((len(episodes), count), -1, np.int64)
+        for i, e in enumerate(episodes):
+            if f"{camera}_camera_K" not in e or (kind != "query" and f"{kind}_frames" not in e):
+                continue
+            calibration = CameraCalibration(e[f"{camera}_camera_K"], e[f"{camera}_camera_X_WC"], resolution, resolution)
+            for b, (pose, size) in enumerate(zip(e["bins_pose"], e["bins_size"])):
+                try:
+                    centre = np.array([pose[0], pose[1], size[2] / 2])
+                    table[i, b] = cell_index(world_to_cell(centre, calibration, grid_size), grid_size)
+                except ValueError:  # out of this camera's view
+                    pass
+        cells[kind] = table
+    return cells
+
+
+def _bin_attributes(episodes: list[dict]) -> np.ndarray:
+    count = max(len(e["bins_pose"]) for e in episodes)
+    table = np.full((len(episodes), count, 2), -1, np.int64)
+    for i, e in enumerate(episodes):
+        for b, (shape, pattern) in enumerate(zip(e["bins_shape"], e["bins_pattern"])):
+            table[i, b] = (SHAPES.index(str(shape)) if str(shape) in SHAPES else -1,
+                           PATTERNS.index(str(pattern)) if str(pattern) in PATTERNS else -1)
+    return table
+
+
+def _padded(tables: list[np.ndarray]) -> np.ndarray:
+    """Tables of E_i x N_i (x ...) rows stacked, shorter rows padded with -1."""
+    count = max(t.shape[1] for t in tables)
+    return np.concatenate([np.pad(t, [(0, 0), (0, count - t.shape[1])] + [(0, 0)] * (t.ndim - 2), constant_values=-1)
+                           for t in tables])
+
+
 @dataclasses.dataclass
 class MetaBatch:
     support: torch.Tensor  # B x T x 3 x R x R
@@ -134,6 +180,7 @@ class MetaBatch:
     support_labels: SupportLabels | None = None
     # A demo of each query's own scene, where the split has one (TecNets' hinge loss).
     query_demo: torch.Tensor | None = None
+    bins: BinLabels | None = None
 
 
 def random_meta_batch(tasks: int, resolution: int, seed: int = 0, query_demo: bool = True,
@@ -152,6 +199,13 @@ def random_meta_batch(tasks: int, resolution: int, seed: int = 0, query_demo: bo
     if labels:
         batch.support_labels = SupportLabels(torch.rand(tasks, 3, generator=g) * 0.3 + 0.3,
                                              torch.randint(0, 64, (tasks,), generator=g))
+        # Eight bins a scene at random cells and of random attributes; the last out of view.
+        cells = [torch.randint(0, 64, (tasks, 8), generator=g) for _ in range(2)]
+        for table in cells:
+            table[:, -1] = -1
+        attributes = [torch.stack([torch.randint(0, len(SHAPES), (tasks, 8), generator=g),
+                                   torch.randint(0, len(PATTERNS), (tasks, 8), generator=g)], dim=-1) for _ in range(2)]
+        batch.bins = BinLabels(cells[0], attributes[0], cells[1], attributes[1])
     else:
         batch.support_labels = SupportLabels(torch.full((tasks, 3), float("nan")), torch.full((tasks,), -1))
     if query_demo:
@@ -252,4 +306,18 @@ def batch_from_pairs(data: TaskData, pairs: list[tuple[int, int]], domain: str, 
             target_cell=torch.tensor(data.demo_cell[domain][support_ids], dtype=torch.long, device=device),
         ),
         query_demo=query_demo,
+        bins=_bin_labels(data, support_ids, query_ids, domain, device),
     )
+
+
+def _bin_labels(data: TaskData, support_ids: list[int], query_ids: list[int], domain: str, device) -> BinLabels | None:
+    if data.bin_attributes is None or domain not in data.bin_cells:
+        return None
+
+    def tensor(array):
+        return torch.tensor(array, dtype=torch.long, device=device)
+
+    return BinLabels(query_cells=tensor(data.bin_cells["query"][query_ids]),
+                     query_attributes=tensor(data.bin_attributes[query_ids]),
+                     support_cells=tensor(data.bin_cells[domain][support_ids]),
+                     support_attributes=tensor(data.bin_attributes[support_ids]))

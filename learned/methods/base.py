@@ -1,11 +1,14 @@
 """What every meta-learned goal model provides, and the outer loss they share (the methods are
 named in `learned.methods.registry`).
 
-A model answers three calls, all through `forward` so that `torch.func.functional_call` can
+A model answers these calls, all through `forward` so that `torch.func.functional_call` can
 evaluate any of them with adapted parameters phi:
 - mode "inner": the inner loss on one support demonstration (MAML methods only);
 - mode "support": an auxiliary loss on the support demonstration, evaluated with theta
   (TaR-MIL's target recognition; zero for the others);
+- modes "pair" and "auxiliary": auxiliary losses on a demo and its query (and, for
+  "auxiliary", on their bins), evaluated with theta (MLMA's appearance matching and
+  attribute supervision);
 - mode "predict": the outputs on query images, "position" (the FCL head, metres) and/or
   "grid_logits" (the CL head, B x M x M); methods without an inner loop read the demo here.
 """
@@ -36,6 +39,23 @@ class SupportLabels:
 
     def task(self, index: int) -> SupportLabels:
         return SupportLabels(self.place_W[index], self.target_cell[index])
+
+
+@dataclasses.dataclass
+class BinLabels:
+    """Training supervision on the bins of a task's two scenes, one row per task: each bin's
+    grid cell in the query frame and in the support demo's frames (-1 where it is out of view,
+    or where a scene has fewer bins), and its shape and floor pattern as indices into
+    stack.benchmark.conjunction's SHAPES and PATTERNS (-1 unknown)."""
+
+    query_cells: torch.Tensor  # B x N, long
+    query_attributes: torch.Tensor  # B x N x 2, long: shape, pattern
+    support_cells: torch.Tensor  # B x N, long
+    support_attributes: torch.Tensor  # B x N x 2, long
+
+    def task(self, index: int) -> BinLabels:
+        return BinLabels(self.query_cells[index], self.query_attributes[index], self.support_cells[index],
+                         self.support_attributes[index])
 
 
 @dataclasses.dataclass
@@ -160,6 +180,26 @@ class MetaModel(nn.Module):
     def has_pair_loss(self) -> bool:
         return False
 
+    def attribute_loss(self, images: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+        """An auxiliary loss on what the network holds at each bin's cell of `images` (1 x 3 x
+        R x R; cells N, attributes N x 2 of BinLabels), with theta; zero here."""
+        return images.new_zeros(())
+
+    @property
+    def has_attribute_loss(self) -> bool:
+        return False
+
+    def auxiliary_loss(self, query: torch.Tensor, demo: torch.Tensor, support: SupportLabels | None,
+                       query_cell: torch.Tensor, bins: BinLabels | None) -> torch.Tensor:
+        """pair_loss plus attribute_loss on the query frame and on the demo's first frame (as
+        read_demo reads it), with theta; a method may compute them from shared features."""
+        loss = self.pair_loss(query, demo, support, query_cell)
+        if self.has_attribute_loss and bins is not None:
+            first = self.read_demo(demo)[:1]
+            loss = (loss + self.attribute_loss(query, bins.query_cells, bins.query_attributes)
+                    + self.attribute_loss(first, bins.support_cells, bins.support_attributes))
+        return loss
+
     def predict(self, query: torch.Tensor, demo: torch.Tensor | None) -> dict[str, torch.Tensor]:
         raise NotImplementedError
 
@@ -167,13 +207,16 @@ class MetaModel(nn.Module):
         """A loss across the meta-batch's tasks, with theta (TecNets' hinge loss); zero here."""
         return support.new_zeros(())
 
-    def forward(self, images: torch.Tensor, mode: str = "predict", demo=None, support=None, query_cell=None):
+    def forward(self, images: torch.Tensor, mode: str = "predict", demo=None, support=None, query_cell=None,
+                bins=None):
         if mode == "inner":
             return self.inner_loss(images, support)
         if mode == "support":
             return self.support_loss(images, support)
         if mode == "pair":
             return self.pair_loss(images, demo, support, query_cell)
+        if mode == "auxiliary":
+            return self.auxiliary_loss(images, demo, support, query_cell, bins)
         return self.predict(images, demo)
 
 

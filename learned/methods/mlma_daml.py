@@ -52,6 +52,7 @@ from learned.methods.layers import (
 )
 from learned.training.maml import attention_factors
 from learned.methods.base import (
+    BinLabels,
     MetaModel,
     MethodConfig,
     SupportLabels,
@@ -60,6 +61,7 @@ from learned.methods.base import (
     recognition_loss,
 )
 from perception.errors import UserError
+from stack.benchmark.conjunction import PATTERNS, SHAPES
 
 MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
 FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions
@@ -126,6 +128,14 @@ class MlmaConfig(MethodConfig):
     # apart by how they look, shape and floor pattern included, with the labels the outer loss
     # already has; its output reaches neither the inner loss nor the prediction.
     appearance_matching: float = 0.0
+    # Attribute supervision as an auxiliary task (0: off; else its weight): a linear layer
+    # reads the fused conv channels of F_k (no RGB, no hue bins), pooled over each bin's grid
+    # cell, and classifies the bin's shape and its floor pattern (cross-entropy, the two
+    # summed, averaged over the bins in view), in the query frame and in the demo's first
+    # frame. The labels are the training scenes' own (BinLabels); the layer's output reaches
+    # neither the inner loss nor the prediction. It makes the channels that appearance
+    # matching and the prototype compare hold the outline and the floor, not only the colour.
+    attribute_supervision: float = 0.0
 
     @property
     def fixed_kernel(self) -> bool:
@@ -148,6 +158,8 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"fcl_temperature must be positive, got {self.fcl_temperature}")
         if not 0.0 <= self.fcl_negative_slope < 1.0:
             raise UserError(f"fcl_negative_slope must lie in [0, 1), got {self.fcl_negative_slope}")
+        if not self.attribute_supervision >= 0.0:
+            raise UserError(f"attribute_supervision is a loss weight, at least 0; got {self.attribute_supervision}")
         if not self.appearance_matching >= 0.0:
             raise UserError(f"appearance_matching is a loss weight, at least 0; got {self.appearance_matching}")
         if self.fcl_matching_init and not self.use_fcl:
@@ -194,6 +206,8 @@ class MlmaDaml(MetaModel):
             self.cl = nn.Sequential(ConvNormRelu(adapted_width, c, 3), nn.Conv2d(c, 1, 1))
         if config.demo_recognition:
             self.recognition = nn.Conv2d(width, 1, 1)
+        if config.attribute_supervision:
+            self.attribute_classifier = nn.Linear(c, len(SHAPES) + len(PATTERNS))
         if config.use_fcl and config.fcl_matching_init:
             self._start_attention_on_matches()
 
@@ -267,15 +281,59 @@ class MlmaDaml(MetaModel):
         in the demo's first frame, look most like the query's target cell?"""
         if not self.has_pair_loss or support is None or int(support.target_cell) < 0:
             return query.new_zeros(())
+        return self._matching_loss(*self._cell_features(self._first_frame(demo), query), support, query_cell)
+
+    def auxiliary_loss(self, query: torch.Tensor, demo: torch.Tensor, support: SupportLabels | None,
+                       query_cell: torch.Tensor, bins: BinLabels | None) -> torch.Tensor:
+        """pair_loss plus the attribute losses of the query and the demo's first frame, from one
+        pass of F_k over each."""
+        matching = self.has_pair_loss and support is not None and int(support.target_cell) >= 0
+        attributes = self.has_attribute_loss and bins is not None
+        if not (matching or attributes):
+            return query.new_zeros(())
+        demo_cells, query_cells = self._cell_features(self._first_frame(demo), query)
+        loss = self._matching_loss(demo_cells, query_cells, support, query_cell) if matching else query.new_zeros(())
+        if attributes:
+            loss = (loss + self._classified_attributes(query_cells, bins.query_cells, bins.query_attributes)
+                    + self._classified_attributes(demo_cells, bins.support_cells, bins.support_attributes))
+        return loss
+
+    def _first_frame(self, demo: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
-            first = self.read_demo(demo)[:1]
+            return self.read_demo(demo)[:1]
+
+    def _cell_features(self, *frames: torch.Tensor) -> list[torch.Tensor]:
+        """F_k's fused conv channels of each 1 x 3 x R x R frame, pooled per grid cell: C x M^2."""
         c, m = self.config.channels, self.config.grid_size
-        cells = [nn.functional.adaptive_avg_pool2d(
+        return [nn.functional.adaptive_avg_pool2d(
             sum(self.alphas[k] * f[:, :c] for k, f in enumerate(self.head_features(images))), m).flatten(2)[0]
-            for images in (first, query)]  # each C x M^2
-        demo_cells, query_cells = (nn.functional.normalize(x, dim=0) for x in cells)
+            for images in frames]
+
+    def _matching_loss(self, demo_cells, query_cells, support: SupportLabels, query_cell: torch.Tensor) -> torch.Tensor:
+        demo_cells, query_cells = (nn.functional.normalize(x, dim=0) for x in (demo_cells, query_cells))
         similarity = demo_cells[:, int(support.target_cell)] @ query_cells / MATCHING_TEMPERATURE
         return self.config.appearance_matching * nn.functional.cross_entropy(similarity[None], query_cell.reshape(1))
+
+    @property
+    def has_attribute_loss(self) -> bool:
+        return self.config.attribute_supervision > 0.0
+
+    def attribute_loss(self, images: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+        """attribute_supervision: can a linear layer tell each bin's shape and pattern from F_k's
+        fused conv channels at the bin's cell of `images` (1 x 3 x R x R)?"""
+        if not self.has_attribute_loss:
+            return images.new_zeros(())
+        return self._classified_attributes(self._cell_features(images)[0], cells, attributes)
+
+    def _classified_attributes(self, pooled: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+        seen = (cells >= 0) & (attributes >= 0).all(dim=-1)
+        if not bool(seen.any()):
+            return pooled.new_zeros(())
+        logits = self.attribute_classifier(pooled[:, cells[seen]].T)  # bins x (shapes + patterns)
+        shapes, patterns = logits[:, :len(SHAPES)], logits[:, len(SHAPES):]
+        loss = (nn.functional.cross_entropy(shapes, attributes[seen][:, 0])
+                + nn.functional.cross_entropy(patterns, attributes[seen][:, 1]))
+        return self.config.attribute_supervision * loss
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:
         """query: B x 3 x R x R -> "position" (B x 3, metres) and/or "grid_logits" (B x M x M)."""

@@ -48,6 +48,8 @@ def switches_of(model: dict) -> list[str]:
         switches.append(f"FCL leaky ReLU {model['fcl_negative_slope']:g}")
     if model.get("appearance_matching"):
         switches.append(f"appearance matching {model['appearance_matching']:g} (auxiliary)")
+    if model.get("attribute_supervision"):
+        switches.append(f"attribute supervision {model['attribute_supervision']:g} (auxiliary)")
     if model.get("fcl_matching_init"):
         switches.append("FCL attention started on matches (designed)")
     return switches
@@ -290,7 +292,10 @@ def training_switches(record: dict) -> list[str]:
     switches = [] if outer_lr == FACTORIAL_OUTER_LR else [f"outer learning rate {outer_lr:g}"]
     if record.get("pretrain_matching_steps"):
         batch = f", batch {record['pretrain_batch']}" if record.get("pretrain_batch") else ""
-        switches.append(f"pretrained on appearance matching ({record['pretrain_matching_steps']} steps{batch})")
+        losses = [name for name in ("appearance matching", "attribute supervision")
+                  if any(switch.startswith(name) for switch in record.get("switches", []))]
+        switches.append(f"pretrained on {' and '.join(losses or ['appearance matching'])} "
+                        f"({record['pretrain_matching_steps']} steps{batch})")
     return switches
 
 

@@ -1,7 +1,9 @@
-"""Pretraining a method's network on its pair loss alone (MetaModel.pair_loss: MLMA's
-appearance matching), before meta-training: many demo-query pairs a step and no inner loop,
-so the trunk learns to tell bins apart by how they look at a fraction of a meta-iteration's
-cost. The labels are the ones meta-training reads (the demo's and the query's target cells)."""
+"""Pretraining a method's network on its auxiliary losses alone before meta-training: the
+pair loss (MetaModel.pair_loss: MLMA's appearance matching) and the attribute loss
+(MetaModel.attribute_loss: MLMA's attribute supervision), whichever the method has on. Many
+demo-query pairs a step and no inner loop, so the trunk learns to tell bins apart by how they
+look at a fraction of a meta-iteration's cost. The labels are the training scenes' own (the
+demo's and the query's target cells; each bin's cell, shape and pattern)."""
 
 from __future__ import annotations
 
@@ -15,9 +17,9 @@ from perception.errors import UserError
 
 
 def check_pretrainable(model: MetaModel, steps: int) -> None:
-    if steps and not model.has_pair_loss:
-        raise UserError(f"pretrain_matching_steps needs a pair loss to pretrain on: {model.config.method} has none "
-                        "(an MLMA method with appearance_matching > 0 has one)")
+    if steps and not (model.has_pair_loss or model.has_attribute_loss):
+        raise UserError(f"pretrain_matching_steps needs an auxiliary loss to pretrain on: {model.config.method} has "
+                        "none on (an MLMA method with appearance_matching or attribute_supervision > 0 has one)")
 
 
 def pretrain_pairs(data: TaskData, rng: np.random.Generator, count: int, domain: str) -> list[tuple[int, int]]:
@@ -27,8 +29,9 @@ def pretrain_pairs(data: TaskData, rng: np.random.Generator, count: int, domain:
 
 def pretrain_matching(model: MetaModel, data: TaskData, steps: int, batch: int, lr: float, seed: int, domain: str,
                       device, writer=None, progress=None) -> float:
-    """`steps` Adam steps (learning rate `lr`, an optimiser of its own) on the mean pair loss of
-    `batch` pairs; the last step's loss. Seeded by `seed` apart from meta-training's batches."""
+    """`steps` Adam steps (learning rate `lr`, an optimiser of its own) on the mean auxiliary
+    loss (pair loss plus attribute loss) of `batch` pairs; the last step's loss. Seeded by
+    `seed` apart from meta-training's batches."""
     check_pretrainable(model, steps)
     rng = np.random.default_rng([seed, 1])
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
@@ -37,7 +40,10 @@ def pretrain_matching(model: MetaModel, data: TaskData, steps: int, batch: int, 
     for step in range(1, steps + 1):
         pairs = batch_from_pairs(data, pretrain_pairs(data, rng, batch, domain), domain, device)
         labels = pairs.support_labels
-        loss = sum(model.pair_loss(pairs.query[t : t + 1], pairs.support[t], labels.task(t), pairs.cell_index[t : t + 1])
+        if model.has_attribute_loss and pairs.bins is None:
+            raise UserError("attribute_supervision needs each bin's cell, shape and pattern: this split has none")
+        loss = sum(model.auxiliary_loss(pairs.query[t : t + 1], pairs.support[t], labels.task(t),
+                                        pairs.cell_index[t : t + 1], pairs.bins.task(t) if pairs.bins is not None else None)
                    for t in range(batch)) / batch
         if not torch.isfinite(loss):
             raise TrainingDiverged(f"pretraining stopped at step {step}: the pair loss is {loss.item()}")
@@ -45,8 +51,9 @@ def pretrain_matching(model: MetaModel, data: TaskData, steps: int, batch: int, 
         loss.backward()
         optimizer.step()
         if writer is not None:
-            writer.add_scalar("loss/pretrain_matching", loss.item(), step)
+            writer.add_scalar("loss/pretrain_matching", loss.item(), step)  # the pretraining loss, whatever its parts
         if progress is not None:
             progress.update(1)
             progress.set_postfix(loss=f"{loss.item():.3f}")
-    return float(loss)
+    return float(loss.detach())
+

@@ -287,6 +287,9 @@ def _train_run(spec: RunSpec, out: Path, resume: bool, device: str | None, data:
     check_pretrainable(model, pretraining)
     if pretraining and streaming:
         raise UserError("pretrain_matching_steps reads the split in memory: use it with loader_workers 0")
+    if model.has_attribute_loss and streaming:
+        raise UserError("attribute_supervision reads each bin's labels from the split in memory: use it with "
+                        "loader_workers 0")
     val = TaskData.load(spec.val) if spec.val and world.is_main else None
     val_domain = SUPPORT_DOMAIN[val.split] if val else None
     if val is not None and model.needs_demo_actions and val_domain != "robot":

@@ -196,17 +196,18 @@ def task_losses(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_l
         outputs = call(model, phi, buffers, batch.query[task : task + 1], demo=demo)
         loss = outer_loss(outputs, batch.place_W[task : task + 1], batch.cell_index[task : task + 1], cl_loss)
         loss = loss + call(model, params, buffers, demo, mode="support", support=labels)
-        losses.append(loss + _pair_loss(model, params, buffers, batch, task))
+        losses.append(loss + _auxiliary_loss(model, params, buffers, batch, task))
     return torch.stack(losses)
 
 
-def _pair_loss(model: MetaModel, params, buffers, batch: MetaBatch, task: int) -> torch.Tensor:
-    """The method's auxiliary loss on task `task`'s demo and query, with theta."""
-    if not model.has_pair_loss:
+def _auxiliary_loss(model: MetaModel, params, buffers, batch: MetaBatch, task: int) -> torch.Tensor:
+    """The method's auxiliary losses on task `task`'s demo and query (and their bins), with theta."""
+    if not (model.has_pair_loss or (model.has_attribute_loss and batch.bins is not None)):
         return batch.query.new_zeros(())
     labels = batch.support_labels.task(task) if batch.support_labels is not None else None
-    return call(model, params, buffers, batch.query[task : task + 1], mode="pair", demo=batch.support[task],
-                support=labels, query_cell=batch.cell_index[task : task + 1])
+    bins = batch.bins.task(task) if batch.bins is not None else None
+    return call(model, params, buffers, batch.query[task : task + 1], mode="auxiliary", demo=batch.support[task],
+                support=labels, query_cell=batch.cell_index[task : task + 1], bins=bins)
 
 
 def _task_losses_batched(model: MetaModel, batch: MetaBatch, inner: InnerLoopConfig, cl_loss: str) -> torch.Tensor:
@@ -237,7 +238,7 @@ def _task_losses_batched(model: MetaModel, batch: MetaBatch, inner: InnerLoopCon
     support = [call(model, params, buffers, batch.support[task], mode="support",
                     support=batch.support_labels.task(task) if batch.support_labels is not None else None)
                for task in range(count)]
-    pairs = [_pair_loss(model, params, buffers, batch, task) for task in range(count)]
+    pairs = [_auxiliary_loss(model, params, buffers, batch, task) for task in range(count)]
     return losses + torch.stack(support) + torch.stack(pairs)
 
 
