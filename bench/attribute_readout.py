@@ -1,0 +1,95 @@
+"""What a trained MLMA run's trunk holds of each bin, read where its auxiliary losses read it:
+F_k's fused conv channels pooled over each bin's grid cell (MlmaDaml._cell_features). On every
+evaluation pair of a split it reports
+- matching: whether the demo's target cell (first frame) is most like the query's target bin
+  among the query's bins in view, by cosine similarity (what appearance matching trains; the
+  target is one of eight bins, chance 1/8, and a reader of the colour alone gets 1/4);
+- with `attribute_supervision` on, the accuracy of the run's attribute layer on the shape and
+  the floor pattern of every bin in view in the query frames (four values of each in train
+  and test1; chance 1/4).
+No meta-learning and no inner step: it reads theta, so it says whether the features the head
+compares hold the outline and the floor, not whether the head uses them. Prints a results
+document (docs/results_schema.md).
+
+    .venv/bin/python bench/attribute_readout.py --checkpoint runs/conjunction/RUN \\
+        --data data64/conjunction_test1.h5 --out results/bench/attribute_readout_RUN.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from json_report import bench_document, emit
+from torch import nn
+
+from learned.config import HelpFormatter
+from learned.data.task_data import TaskData, to_images
+from learned.methods.mlma_daml import MlmaDaml
+from learned.training.checkpoint import CheckpointError, load_weights
+from learned.training.runs import load_run
+from stack.benchmark.conjunction import SHAPES
+
+
+@torch.no_grad()
+def readout(model: MlmaDaml, data: TaskData) -> dict:
+    model.eval()
+    matched = shapes = patterns = bins_read = pairs_read = 0
+    classifier = getattr(model, "attribute_classifier", None)
+    for support, query in data.pairs:
+        target = int(data.demo_cell["human"][support])
+        cells = data.bin_cells["query"][query]
+        seen = cells >= 0
+        if target < 0 or not seen.any():
+            continue
+        first = model._first_frame(to_images(data.demos["human"][support], "cpu"))
+        demo_cells, query_cells = model._cell_features(first, to_images(data.queries[query][None], "cpu"))
+        demo = nn.functional.normalize(demo_cells[:, target], dim=0)
+        candidates = nn.functional.normalize(query_cells[:, cells[seen]], dim=0)
+        matched += int(cells[seen][int((demo @ candidates).argmax())] == data.cell_index[query])
+        pairs_read += 1
+        if classifier is not None:
+            logits = classifier(query_cells[:, cells[seen]].T)
+            truth = data.bin_attributes[query][seen]
+            shapes += int((logits[:, :len(SHAPES)].argmax(1).numpy() == truth[:, 0]).sum())
+            patterns += int((logits[:, len(SHAPES):].argmax(1).numpy() == truth[:, 1]).sum())
+            bins_read += int(seen.sum())
+    result = {"pairs": pairs_read, "matching_accuracy": matched / max(pairs_read, 1)}
+    if classifier is not None:
+        result |= {"bins": bins_read, "shape_accuracy": shapes / bins_read, "pattern_accuracy": patterns / bins_read}
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter)
+    parser.add_argument("--checkpoint", type=Path, nargs="+", required=True, help="MLMA run folder(s) (required)")
+    parser.add_argument("--data", type=Path, required=True, help="a conjunction-track split (required)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    data = TaskData.load(args.data)
+    records = []
+    for run in args.checkpoint:
+        try:
+            model, _, config = load_run(run)
+            load_weights(run, model)
+        except CheckpointError as error:
+            print(f"attribute_readout: {error}", file=sys.stderr)
+            return 2
+        if not isinstance(model, MlmaDaml):
+            print(f"attribute_readout: {run} is a {config.get('method')} run; this reads MLMA runs", file=sys.stderr)
+            return 2
+        records.append({"run": str(run), "attribute_supervision": config["model"].get("attribute_supervision", 0.0),
+                        "appearance_matching": config["model"].get("appearance_matching", 0.0),
+                        **readout(model, data)})
+    settings = {"data": str(args.data), "threads": args.threads, "chance": {"matching": 1 / 8, "attribute": 1 / 4}}
+    emit(bench_document("attribute-readout", settings, records), args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
