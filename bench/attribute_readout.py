@@ -31,7 +31,7 @@ from learned.data.task_data import TaskData, to_images
 from learned.methods.mlma_daml import MlmaDaml
 from learned.training.checkpoint import CheckpointError, load_weights
 from learned.training.runs import load_run
-from stack.benchmark.conjunction import SHAPES
+from perception.bin_attributes import SHAPES
 
 
 @torch.no_grad()

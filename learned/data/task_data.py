@@ -21,7 +21,7 @@ from perception.corruption_levels import (
 )
 from perception.grid import cell_index, world_to_cell
 from perception.errors import UserError
-from stack.benchmark.conjunction import PATTERNS, SHAPES
+from perception.bin_attributes import PATTERNS, SHAPES
 
 
 @dataclasses.dataclass
@@ -311,7 +311,8 @@ def batch_from_pairs(data: TaskData, pairs: list[tuple[int, int]], domain: str, 
 
 
 def _bin_labels(data: TaskData, support_ids: list[int], query_ids: list[int], domain: str, device) -> BinLabels | None:
-    if data.bin_attributes is None or domain not in data.bin_cells:
+    # A streamed split's part (learned.data.streaming) carries no bin labels.
+    if getattr(data, "bin_attributes", None) is None or domain not in getattr(data, "bin_cells", {}):
         return None
 
     def tensor(array):

@@ -46,7 +46,7 @@ class BinLabels:
     """Training supervision on the bins of a task's two scenes, one row per task: each bin's
     grid cell in the query frame and in the support demo's frames (-1 where it is out of view,
     or where a scene has fewer bins), and its shape and floor pattern as indices into
-    stack.benchmark.conjunction's SHAPES and PATTERNS (-1 unknown)."""
+    perception.bin_attributes' SHAPES and PATTERNS (-1 unknown)."""
 
     query_cells: torch.Tensor  # B x N, long
     query_attributes: torch.Tensor  # B x N x 2, long: shape, pattern

@@ -61,7 +61,7 @@ from learned.methods.base import (
     recognition_loss,
 )
 from perception.errors import UserError
-from stack.benchmark.conjunction import PATTERNS, SHAPES
+from perception.bin_attributes import PATTERNS, SHAPES
 
 MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
 FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions

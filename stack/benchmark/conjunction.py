@@ -21,10 +21,9 @@ import dataclasses
 
 import numpy as np
 
+from perception.bin_attributes import PATTERNS, SHAPES  # noqa: F401 (re-exported)
 from stack.benchmark.tasks import HELD_OUT_HUE_BANDS, HUE_MARGIN, hue_distance, in_training_hue_range, is_held_out_hue
 
-SHAPES = ("rectangular", "square", "round", "hexagonal", "triangular")
-PATTERNS = ("plain", "stripes", "checks", "dots", "cross")
 HELD_OUT_SHAPE = "triangular"
 HELD_OUT_PATTERN = "cross"
 TRAINING_SHAPES = tuple(s for s in SHAPES if s != HELD_OUT_SHAPE)
