@@ -31,6 +31,7 @@ from learned.data.task_data import TaskData, to_images
 from learned.methods.mlma_daml import MlmaDaml
 from learned.training.checkpoint import CheckpointError, load_weights
 from learned.training.runs import load_run
+from perception.errors import UserError
 from perception.bin_attributes import SHAPES
 
 
@@ -71,7 +72,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    data = TaskData.load(args.data)
+    try:
+        data = TaskData.load(args.data)
+    except (UserError, OSError) as error:
+        print(f"attribute_readout: {error}", file=sys.stderr)
+        return 2
     records = []
     for run in args.checkpoint:
         try:
