@@ -152,7 +152,8 @@ class StreamedBatches(torch.utils.data.Dataset):
             demos={settings.domain: demos}, queries=queries,
             has_demo={settings.domain: index.has_demo[settings.domain][episodes]},
             demo_cell={settings.domain: index.demo_cell[settings.domain][episodes]},
-            place_W=index.place_W[episodes], cell_index=index.cell_index[episodes])
+            place_W=index.place_W[episodes], cell_index=index.cell_index[episodes],
+            bin_cells={}, bin_attributes=None)  # no bin labels: attribute_supervision does not stream
         batch = batch_from_pairs(local, [(position[s], position[q]) for s, q in chosen], settings.domain, "cpu")
         if settings.enhance_fraction is not None:
             support = batch.support.clone()

@@ -138,10 +138,10 @@ def _bin_cells(episodes: list[dict], resolution: int, grid_size: int) -> dict[st
     """Each bin's grid cell, its centre taken at half its height, in each camera's frame."""
     count = max(len(e["bins_pose"]) for e in episodes)
     cells = {}
-    for kind, camera in (("query", "robot"), ("human", "human"), ("robot", "robot")):
+    for camera in ("robot", "human"):
         table = np.full((len(episodes), count), -1, np.int64)
         for i, e in enumerate(episodes):
-            if f"{camera}_camera_K" not in e or (kind != "query" and f"{kind}_frames" not in e):
+            if f"{camera}_camera_K" not in e:
                 continue
             calibration = CameraCalibration(e[f"{camera}_camera_K"], e[f"{camera}_camera_X_WC"], resolution, resolution)
             for b, (pose, size) in enumerate(zip(e["bins_pose"], e["bins_size"])):
@@ -150,7 +150,12 @@ def _bin_cells(episodes: list[dict], resolution: int, grid_size: int) -> dict[st
                     table[i, b] = cell_index(world_to_cell(centre, calibration, grid_size), grid_size)
                 except ValueError:  # out of this camera's view
                     pass
-        cells[kind] = table
+        cells[camera] = table
+    # The query is the robot camera's frame; a demo's cells only where the episode has that demo.
+    cells["query"] = cells["robot"].copy()
+    for domain in ("robot", "human"):
+        has_demo = np.array([f"{domain}_frames" in e for e in episodes])
+        cells[domain][~has_demo] = -1
     return cells
 
 
@@ -311,8 +316,7 @@ def batch_from_pairs(data: TaskData, pairs: list[tuple[int, int]], domain: str, 
 
 
 def _bin_labels(data: TaskData, support_ids: list[int], query_ids: list[int], domain: str, device) -> BinLabels | None:
-    # A streamed split's part (learned.data.streaming) carries no bin labels.
-    if getattr(data, "bin_attributes", None) is None or domain not in getattr(data, "bin_cells", {}):
+    if data.bin_attributes is None or domain not in data.bin_cells:
         return None
 
     def tensor(array):
