@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
 
 
-from json_report import bench_document, emit
+from json_report import OtherLoad, bench_document, emit, machine_settings
 from tqdm import tqdm
 
 from learned.config import HelpFormatter
@@ -34,8 +32,10 @@ def main() -> None:
     parser.add_argument("--predictor", default="oracle", help="goal predictor (pick-to-bin --list-predictors)")
     parser.add_argument("--state", choices=STATES, default="perceived",
                         help="plan from the robot camera's view or from the scenario's exact geometry")
+    parser.add_argument("--note", default="", help="what else ran on the machine, for the record")
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
+    load = OtherLoad()
     predictor = make_goal_predictor(args.predictor)
     results = []
     start = time.perf_counter()
@@ -47,7 +47,7 @@ def main() -> None:
         "predictor": args.predictor,
         "state": args.state,
         "first_seed": args.seed,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+        "machine": machine_settings(load, args.note),
     }
     metrics = {
         **episode_metrics(results),

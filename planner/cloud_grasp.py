@@ -9,6 +9,7 @@ at the grasp or anywhere on the straight descent from the pregrasp above it. Kep
 ranked by the object's width across the fingers (narrowest first: for a box, the closing
 direction normal to a pair of faces, where the contacts are antipodal), then by how far the
 wrist turns from `preferred_yaw`; both wrist turns of each closing direction are offered.
+`spread_grasps` picks the few the planner tries from them, in closing directions apart.
 """
 
 from __future__ import annotations
@@ -35,6 +36,10 @@ FIT_CLEARANCE = 0.01
 COLLISION_MARGIN = 0.005
 # Widths this close are one rank; the wrist turn orders them.
 WIDTH_RESOLUTION = 0.003
+# The grasps the planner tries close in directions at least this far apart (where enough
+# directions fit the object): it checks them against the obstacle boxes, coarser than the
+# points checked here, so one box beside the object can block every grasp of one direction.
+MIN_CLOSING_SPREAD = math.radians(30)
 
 
 @dataclasses.dataclass
@@ -42,6 +47,7 @@ class CloudGrasp:
     X_WG: RigidTransform
     width: float  # the object's extent along the closing direction
     wrist_turn: float  # |yaw - preferred_yaw|, radians
+    closing_yaw: float  # the fingers' closing direction, in [0, pi)
 
 
 def sample_grasps(
@@ -75,9 +81,30 @@ def sample_grasps(
             continue
         for yaw in (closing_yaw, closing_yaw - math.pi):
             turn = abs(math.atan2(math.sin(yaw - preferred_yaw), math.cos(yaw - preferred_yaw)))
-            grasps.append(CloudGrasp(RigidTransform(top_down_rotation(yaw), X_WG.translation()), width, turn))
+            grasps.append(CloudGrasp(RigidTransform(top_down_rotation(yaw), X_WG.translation()), width, turn,
+                                     float(closing_yaw)))
     grasps.sort(key=lambda g: (round(g.width / WIDTH_RESOLUTION), g.wrist_turn))
     return grasps
+
+
+def spread_grasps(grasps: list[CloudGrasp], count: int, spread: float = MIN_CLOSING_SPREAD) -> list[CloudGrasp]:
+    """At most `count` of the ranked `grasps`: first, in rank order, each grasp whose closing
+    direction is at least `spread` from every direction taken before it, with the other wrist
+    turn of each direction taken; then, where fewer directions fit, the grasps left over, in
+    rank order, to make up the count. A spread grasp comes before a better-ranked one that
+    closes near a direction already taken."""
+    directions: list[float] = []
+    chosen, rest = [], []
+    for grasp in grasps:
+        apart = [abs(math.remainder(grasp.closing_yaw - d, math.pi)) for d in directions]
+        if any(a < 1e-9 for a in apart):  # the other wrist turn of a direction taken
+            chosen.append(grasp)
+        elif all(a >= spread for a in apart):  # a new direction
+            directions.append(grasp.closing_yaw)
+            chosen.append(grasp)
+        else:
+            rest.append(grasp)
+    return (chosen + rest)[:count]
 
 
 def _in_G(X_WG: RigidTransform, p_W: np.ndarray) -> np.ndarray:

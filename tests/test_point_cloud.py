@@ -122,6 +122,24 @@ def test_grasps_close_across_the_narrow_side_and_avoid_a_neighbour():
     assert all(abs(math.cos(gripper_yaw(g.X_WG.rotation()))) < 0.9 for g in blocked)
 
 
+def test_the_grasps_the_planner_tries_close_in_directions_apart():
+    from planner.cloud_grasp import MIN_CLOSING_SPREAD, sample_grasps, spread_grasps
+
+    box = _box_points((0.4, 0.0), 0.3, (0.04, 0.05, 0.05)).p_W
+    ranked = sample_grasps(box, box, 0.0, preferred_yaw=0.0)
+    tried = spread_grasps(ranked, 8)
+    assert len(tried) == 8 and tried[0] is ranked[0]
+    # The best eight are all near one face pair; the tried ones also close across the other.
+    directions = sorted({round(g.closing_yaw, 6) for g in tried})
+    assert len(directions) == 4
+    gaps = [abs(math.remainder(a - b, math.pi)) for i, a in enumerate(directions) for b in directions[:i]]
+    assert min(gaps) >= MIN_CLOSING_SPREAD - 1e-5
+    best = ranked[0].closing_yaw
+    assert all(abs(math.remainder(g.closing_yaw - best, math.pi)) < MIN_CLOSING_SPREAD for g in ranked[:8])
+    every = spread_grasps(ranked, len(ranked))  # all of them, each once
+    assert len(every) == len(ranked) and {id(g) for g in every} == {id(g) for g in ranked}
+
+
 def test_an_empty_or_nan_depth_image_is_a_named_failure():
     K, X_WC = _look_down_camera()
     for depth in (np.full((64, 64), np.nan), np.zeros((64, 64))):

@@ -17,7 +17,7 @@ from pydrake.systems.analysis import Simulator
 from learned.predictors.interface import Demonstration, GoalPredictor
 from perception.grid import GRID_SIZE
 from perception.objects import yaw_error
-from planner.cloud_grasp import sample_grasps
+from planner.cloud_grasp import sample_grasps, spread_grasps
 from planner.grasp import gripper_yaw
 from planner.pick_place import PickPlaceOptions
 from stack.sim.camera import camera_calibration
@@ -39,7 +39,8 @@ WORKSPACE_LOWER = np.array([-0.2, -0.8, 0.0])
 WORKSPACE_UPPER = np.array([0.9, 0.8, 0.4])
 MAX_EXTRA_SETTLE_TIME = 2.0
 STATES = ("perceived", "privileged")
-# The planner tries at most this many of the grasps chosen from the cloud, best first.
+# The planner tries at most this many of the grasps chosen from the cloud, best first, their
+# closing directions spread apart (planner.cloud_grasp.spread_grasps).
 MAX_GRASPS_TRIED = 8
 
 
@@ -248,7 +249,7 @@ def perceive(station, context, actual: Scenario, record: dict, pregrasp_height: 
         return None, "no_grasp: no collision-free top-down grasp of the object's points"
     seen = LooseObjectSpec(name="object", shape="box", size=[float(v) for v in found.size],
                            x=float(found.p_WO[0]), y=float(found.p_WO[1]), yaw=float(found.yaw))
-    return PerceivedScene(seen, estimate.obstacles, [g.X_WG for g in grasps[:MAX_GRASPS_TRIED]]), None
+    return PerceivedScene(seen, estimate.obstacles, [g.X_WG for g in spread_grasps(grasps, MAX_GRASPS_TRIED)]), None
 
 
 def object_speed(station, context) -> float:
