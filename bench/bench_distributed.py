@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -59,7 +58,7 @@ def rank_main(args) -> None:
 
 
 def main() -> None:
-    from json_report import bench_document, emit
+    from json_report import OtherLoad, bench_document, emit, machine_settings
 
     from learned.config import HelpFormatter
 
@@ -72,10 +71,12 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=5, help="timed iterations after one warm-up")
     parser.add_argument("--core", default="loop", help="the MAML core (loop, vmap, auto)")
     parser.add_argument("--rank-result", dest="result", help=argparse.SUPPRESS)
+    parser.add_argument("--note", default="", help="what else ran on the machine, for the record")
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
     if args.result:
         return rank_main(args)
+    load = OtherLoad()
     records = []
     with tempfile.TemporaryDirectory() as scratch:
         for ranks in args.ranks:
@@ -93,8 +94,8 @@ def main() -> None:
     metrics = {f"speedup_{r['ranks']}_ranks_over_1": r["tasks_per_second"] / one["tasks_per_second"]
                for r in records if one and r["ranks"] != 1}
     settings = {key: getattr(args, key) for key in ("ranks", "method", "resolution", "channels", "batch", "iterations", "core")}
-    settings["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(),
-                           "note": "shared machine: other jobs ran beside this one; medians of the iterations"}
+    settings["machine"] = machine_settings(load, args.note)
+    settings["statistic"] = "median of the iterations"
     emit(bench_document("distributed", settings, records, metrics=metrics), args.out)
 
 

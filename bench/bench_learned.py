@@ -16,8 +16,6 @@ denoising included) and, with --adapt-data, on the first --repeats evaluation pa
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import sys
 import time
@@ -26,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from json_report import bench_document, emit
+from json_report import OtherLoad, bench_document, emit, machine_settings
 
 from learned.config import HelpFormatter
 from learned.predictors.interface import Demonstration, GoalQuery
@@ -108,7 +106,9 @@ def main() -> None:
     parser.add_argument("--adapt-data", type=Path,
                         help="with --checkpoint, also time adapt + predict on this split's pairs (default: none)")
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
+    parser.add_argument("--note", default="", help="what else ran on the machine, for the record")
     args = parser.parse_args()
+    load = OtherLoad()
     torch.set_num_threads(args.threads)
     allocator_tuned = reuse_freed_memory()  # as pick-to-bin, eval-offline and meta-eval run
     settings = {
@@ -121,7 +121,6 @@ def main() -> None:
         "repeats": args.repeats,
         "adapt_data": str(args.adapt_data) if args.adapt_data else None,
         "reuse_freed_memory": allocator_tuned,
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__},
     }
     metrics = {}
     if args.checkpoint:  # first: the training runs below leave the heap many times larger
@@ -136,6 +135,7 @@ def main() -> None:
     for method in method_names() if args.methods is None else args.methods:
         records.append({"method": method, **training_throughput(method, args.resolution, args.batch, args.iterations)})
         print(records[-1], file=sys.stderr)
+    settings["machine"] = machine_settings(load, args.note, torch=torch.__version__)
     emit(bench_document("learned", settings, records, metrics=metrics), args.out)
 
 

@@ -12,23 +12,27 @@ torch.autograd.grad(create_graph=True), as `higher` computes it.
 
     .venv/bin/python bench/bench_maml_core.py --out results/bench/maml_core.json
     .venv/bin/python bench/bench_maml_core.py --resolutions 64 --threads 1 --repeats 3
+    .venv/bin/python bench/bench_maml_core.py --device cuda --threads 1   # on a GPU machine
+
+Timings are only as good as the machine is idle: the document records how many cores other
+processes kept busy while it ran (settings.machine.other_processes_cores), and --note what they
+were.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
-import platform
 import statistics
 import sys
 import time
 from pathlib import Path
 
 import torch
-from json_report import bench_document, emit
+from json_report import OtherLoad, bench_document, emit, machine_settings
 
 from learned.config import HelpFormatter
+from learned.data.streaming import to_device
 from learned.data.task_data import MetaBatch, random_meta_batch
 from learned.methods.base import outer_loss
 from learned.methods.registry import build_model
@@ -108,7 +112,12 @@ def relative_difference(grads, reference) -> float:
     return worst
 
 
-def time_cases(cases: dict, model, batch, inner, repeats: int) -> dict:
+def synchronize(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def time_cases(cases: dict, model, batch, inner, repeats: int, device: torch.device) -> dict:
     """name -> (median seconds, every time, gradients). The cases take turns, one meta-
     gradient each per round, so that a change in the machine's load falls on all alike."""
     grads = {name: [g.clone() for g in run(model, batch, inner)] for name, run in cases.items()}  # warm-up
@@ -116,8 +125,10 @@ def time_cases(cases: dict, model, batch, inner, repeats: int) -> dict:
     for round_ in range(repeats):
         names = list(cases) if round_ % 2 == 0 else list(reversed(cases))
         for name in names:
+            synchronize(device)
             start = time.perf_counter()
             cases[name](model, batch, inner)
+            synchronize(device)
             times[name].append(time.perf_counter() - start)
     return {name: (statistics.median(times[name]), times[name], grads[name]) for name in cases}
 
@@ -131,8 +142,15 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed meta-gradients per case, after one warm-up")
     parser.add_argument("--reference", choices=("higher", "autograd"), default="higher",
                         help="the library core compared against (autograd: torch.autograd.grad written out)")
+    parser.add_argument("--device", default="cpu", help="torch device the cores run on (cuda: a GPU's)")
+    parser.add_argument("--note", default="", help="what else ran on the machine, for the record")
     parser.add_argument("--out", type=Path, help="also write the results document here (default: stdout only)")
     args = parser.parse_args()
+    try:
+        device = torch.device(args.device)
+        torch.empty(0, device=device)
+    except (RuntimeError, AssertionError) as error:
+        raise SystemExit(f"bench_maml_core: device {args.device!r} is not usable here: {error}")
     reference = args.reference
     if reference == "higher":
         try:
@@ -146,14 +164,15 @@ def main() -> None:
     if reference == "higher":
         cases["autograd"] = autograd_gradient
     records = []
+    load = OtherLoad()
     for resolution in args.resolutions:
         torch.manual_seed(0)
-        model = build_model("daml", resolution=resolution, channels=args.channels)
+        model = build_model("daml", resolution=resolution, channels=args.channels).to(device)
         inner = dataclasses.replace(TrainConfig.for_method("daml").inner)
-        batch = random_batch(args.batch, resolution)
+        batch = to_device(random_batch(args.batch, resolution), device)
         for threads in args.threads:
             torch.set_num_threads(threads)
-            timed = time_cases(cases, model, batch, inner, args.repeats)
+            timed = time_cases(cases, model, batch, inner, args.repeats, device)
             base, _, base_grads = timed[reference]
             record = {"resolution": resolution, "threads": threads, "reference": reference,
                       "seconds": {name: t for name, (t, _, _) in timed.items()},
@@ -168,9 +187,10 @@ def main() -> None:
             print({k: record[k] for k in ("resolution", "threads", "seconds", "speedup_over_reference")}, file=sys.stderr)
     settings = {"method": "daml", "channels": args.channels, "batch": args.batch, "support_frames": 3,
                 "resolutions": args.resolutions, "threads": args.threads, "repeats": args.repeats,
-                "reference": reference, "second_order": True, "device": "cpu",
-                "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__,
-                            "note": "shared machine: other jobs ran beside this one; medians of the repeats"}}
+                "reference": reference, "second_order": True, "device": str(device),
+                "machine": machine_settings(load, args.note, torch=torch.__version__,
+                                            gpu=torch.cuda.get_device_name(device) if device.type == "cuda" else None),
+                "statistic": "median of the repeats"}
     emit(bench_document("maml-core", settings, records), args.out)
 
 

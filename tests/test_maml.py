@@ -119,8 +119,7 @@ def test_auto_picks_the_core_by_device_and_size_and_never_batches_a_branching_me
     from learned.training.maml import auto_core
 
     daml, mlma = build_model("daml", resolution=32, channels=8), build_model("mlma-daml++", resolution=32, channels=8)
-    assert auto_core("cpu", 64, threads=1) == "vmap" and auto_core("cpu", 128, threads=1) == "loop"
-    assert auto_core("cpu", 128, threads=2) == "vmap"
+    assert auto_core("cpu", 64) == "vmap" and auto_core("cpu", 128) == "loop" and auto_core("cuda", 128) == "vmap"
     assert resolve_core("auto", "cpu", 64, daml) == "vmap"
     assert resolve_core("auto", "cuda", 256, daml) == "vmap" and resolve_core("auto", "cuda", 64, mlma) == "loop"
     with pytest.raises(ValueError, match="cannot be batched"):

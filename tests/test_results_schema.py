@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -89,6 +90,14 @@ def test_the_benchmarks_emit_documents(tmp_path, capsys):
     json_report.emit(document, tmp_path / "bench.json")
     assert json.loads(capsys.readouterr().out) == document == read_documents(tmp_path / "bench.json")[0]
     _assert_document(document, "bench-learned")
+    # OtherLoad: the machine's busy time less this process's, in cores over the wall time.
+    snapshots = iter([(10.0, 100.0, 5.0), (12.0, 103.5, 6.5)])  # (wall, machine busy, own) seconds
+    json_report.OtherLoad._snapshot = staticmethod(lambda: next(snapshots))
+    assert json_report.OtherLoad().cores() == 1.0  # (3.5 - 1.5) / 2
+    snapshots = iter([(10.0, 100.0, 5.0), (10.1, 101.0, 5.0)])  # tick rounding over 0.1 s
+    assert json_report.OtherLoad().cores() == float(os.cpu_count() or 1)
+    snapshots = iter([None, (10.1, 101.0, 5.0)])  # no /proc/stat
+    assert json_report.OtherLoad().cores() is None
 
 
 def test_the_closed_loop_table_is_rebuilt_from_the_committed_documents(tmp_path):
@@ -121,6 +130,14 @@ def test_the_closed_loop_table_is_rebuilt_from_the_committed_documents(tmp_path)
 def test_the_committed_benchmark_results_are_documents(name, kind):
     (document,) = read_documents(ROOT / f"results/bench/{name}.json")
     _assert_document(document, kind)
+
+
+def test_the_adapt_and_predict_repeats_are_documents():
+    documents = read_documents(ROOT / "results/bench/adapt_predict_repeats.jsonl")
+    assert len(documents) == 3
+    for document in documents:
+        _assert_document(document, "bench-learned")
+        assert document["metrics"]["adapt_and_predict"]["median_ms"] > 0
 
 
 def test_the_perception_table_is_rebuilt_from_its_committed_record(tmp_path):

@@ -9,8 +9,8 @@ import torch
 from safetensors.torch import load_file
 
 from learned.cli.meta_train import train_main
-from learned.data.streaming import EpisodeIndex, StreamedBatches, StreamSettings, batch_loader, step_pairs
-from learned.data.task_data import TaskData, batch_from_pairs
+from learned.data.streaming import EpisodeIndex, StreamedBatches, StreamSettings, batch_loader, step_pairs, to_device
+from learned.data.task_data import TaskData, batch_from_pairs, random_meta_batch
 
 
 @pytest.fixture
@@ -38,6 +38,24 @@ def test_a_streamed_batch_is_the_in_memory_batch_of_its_pairs(train_split):
         # A rank's share: its slice of the same batch.
         share = StreamedBatches(index, StreamSettings(4, "human", 5, slice(2, 4)))[step]
         _same(share, batch_from_pairs(memory, pairs[2:], "human", "cpu"))
+
+
+def test_moving_a_batch_to_a_device_moves_every_tensor_in_it():
+    import dataclasses
+
+    def tensors(value):
+        if torch.is_tensor(value):
+            return [value]
+        if dataclasses.is_dataclass(value):
+            return [t for f in dataclasses.fields(value) for t in tensors(getattr(value, f.name))]
+        return []
+
+    batch = random_meta_batch(2, 16)
+    moved = to_device(batch, "meta")
+    assert len(tensors(moved)) == len(tensors(batch)) == 11  # 5 of the batch, 2 of its labels, 4 of its bins
+    assert all(t.device.type == "meta" for t in tensors(moved))
+    assert [t.shape for t in tensors(moved)] == [t.shape for t in tensors(batch)]
+    assert to_device(random_meta_batch(2, 16, labels=False), "meta").bins is None
 
 
 def test_workers_read_the_same_batches_as_the_main_process(train_split):

@@ -174,12 +174,12 @@ def batch_loader(index: EpisodeIndex, settings: StreamSettings, first_step: int,
 
 
 def to_device(batch: MetaBatch, device) -> MetaBatch:
+    """The batch with every tensor in it, its labels' included, on `device`."""
     def move(value):
-        return value.to(device) if torch.is_tensor(value) else value
+        if torch.is_tensor(value):
+            return value.to(device)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            return dataclasses.replace(value, **{f.name: move(getattr(value, f.name)) for f in dataclasses.fields(value)})
+        return value
 
-    labels = batch.support_labels
-    return MetaBatch(support=move(batch.support), query=move(batch.query), place_W=move(batch.place_W),
-                     cell_index=move(batch.cell_index),
-                     support_labels=None if labels is None else dataclasses.replace(
-                         labels, place_W=move(labels.place_W), target_cell=move(labels.target_cell)),
-                     query_demo=move(batch.query_demo))
+    return move(batch)

@@ -164,20 +164,18 @@ def _step(name: str, g: torch.Tensor, config: InnerLoopConfig, step_sizes: Param
 # The cores (learned.training.train.task_losses): "loop" (one task at a time), "vmap" (all
 # tasks at once), "auto" (auto_core: by device type and image size).
 MAML_CORES = ("auto", "loop", "vmap")
-# "auto" on CPU batches tasks up to this image side with one thread, and at any size with
-# more: measured with bench/bench_maml_core.py (results/bench/maml_core.json; DAML, 64
-# channels, 2 shared cores), with one thread vmap is 1.1-1.2x the loop's speed at 64 px and
-# level with it at 128 px (0.85-1.1x); with two threads it is 1.7-5x at both sizes, its
-# fewer, larger operations losing less to threads that wait for each other. On CUDA it
-# batches always (not measured here: no GPU was lent).
+# "auto" on CPU batches tasks up to this image side, whatever the thread count: measured with
+# bench/bench_maml_core.py on the idle 2-core machine (results/bench/maml_core.json; DAML, 64
+# channels, batch 8), vmap is 1.17x the loop's speed at 64 px with one thread and 1.29x with
+# two (its fewer, larger operations lose less to threads that wait for each other), and
+# 0.87x / 0.93x at 128 px, where the grouped convolutions of the query pass cost more than the
+# per-task calls they replace. On CUDA it batches always (not yet measured on a GPU).
 CPU_VMAP_MAX_RESOLUTION = 64
 
 
-def auto_core(device: torch.device | str, resolution: int, threads: int | None = None) -> str:
-    device = torch.device(device)
-    if device.type == "cpu":
-        threads = torch.get_num_threads() if threads is None else threads
-        return "vmap" if resolution <= CPU_VMAP_MAX_RESOLUTION or threads > 1 else "loop"
+def auto_core(device: torch.device | str, resolution: int) -> str:
+    if torch.device(device).type == "cpu":
+        return "vmap" if resolution <= CPU_VMAP_MAX_RESOLUTION else "loop"
     return "vmap"
 
 

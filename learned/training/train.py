@@ -55,7 +55,7 @@ class TrainConfig:
     validation_pairs: int = option(64, "pairs of --val scored at each validation")
     inner: InnerLoopConfig = option(factory=InnerLoopConfig, help="the inner loop")
     maml_core: str = option("auto", "the MAML core: loop (one task at a time), vmap (all tasks of a meta-batch at "
-                            "once), auto (the faster measured on the device's type); same gradients")
+                            "once), auto (the faster measured for the device's type and the image size); same gradients")
     loader_workers: int = option(0, "DataLoader worker processes streaming meta-batches from the HDF5 file(s); 0: "
                                  "the split is loaded into memory")
     pretrain_matching_steps: int = option(0, "steps of pretraining on the method's pair loss alone before "
