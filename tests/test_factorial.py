@@ -266,3 +266,27 @@ def test_attribute_supervision_trains_the_trunk_on_each_bin_s_shape_and_pattern(
         build_model("mlma-daml++", resolution=R, attribute_supervision=-1.0)
     with pytest.raises(TypeError):  # a field of the MLMA methods only
         build_model("daml", resolution=R, attribute_supervision=1.0)
+
+
+def test_the_full_resolution_stem_keeps_f_k_s_side_and_trains():
+    torch.manual_seed(0)
+    options = dict(resolution=R, channels=8, colour_corrected_demos=False, attribute_supervision=1.0)
+    strided, full = (build_model("mlma-daml++", **options, stem=stem) for stem in ("strided", "full"))
+    batch = _batch(tasks=2)
+    shapes = [[tuple(f.shape) for f in model.head_features(batch.query[:1])] for model in (strided, full)]
+    assert shapes[0] == shapes[1] == [(1, 8 + 3 + 32, R // 4, R // 4)] * 3
+    # Its first layers see the image at its own side.
+    assert full.trunk[0].conv.stride == (1, 1) and strided.trunk[0].conv.stride == (2, 2)
+    inner = InnerLoopConfig(step_size=50.0, adapted=full.adapted_parameter_names())
+    optimiser = torch.optim.Adam(full.parameters(), 1e-2)
+    seen = [meta_loss(full, batch, inner).item()]
+    for _ in range(10):
+        optimiser.zero_grad()
+        meta_loss(full, batch, inner).backward()
+        optimiser.step()
+    seen.append(meta_loss(full, batch, inner).item())
+    assert seen[-1] < seen[0], seen
+    with pytest.raises(UserError, match="unknown stem 'wide'"):
+        build_model("mlma-daml++", resolution=R, stem="wide")
+    with pytest.raises(TypeError):  # a field of the MLMA methods only
+        build_model("daml", resolution=R, stem="full")

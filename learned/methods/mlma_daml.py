@@ -66,6 +66,7 @@ from perception.bin_attributes import PATTERNS, SHAPES
 MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
 FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions
 MATCHING_TEMPERATURE = 0.1  # appearance_matching's cosine similarities are divided by it
+STEMS = ("strided", "full")  # MlmaConfig.stem
 
 
 @dataclasses.dataclass
@@ -136,6 +137,15 @@ class MlmaConfig(MethodConfig):
     # neither the inner loss nor the prediction. It makes the channels that appearance
     # matching and the prototype compare hold the outline and the floor, not only the colour.
     attribute_supervision: float = 0.0
+    # The trunk's first layers (STEMS): "strided", two stride-2 3 x 3 convolutions, each head
+    # seeing the image at a quarter of its side from the first layer on; "full", two 3 x 3
+    # convolutions at the image's own resolution, then a 2 x 2 max-pool, a 3 x 3 convolution
+    # and another max-pool (F_k keeps its R/4 side). At 64 px a bin is about 10 pixels across
+    # and its floor's stripes, checks and dots one or two: a stride-2 first layer samples them
+    # away, where a supervised probe with full-resolution first layers reads the pattern of
+    # 98% of test1's query bins (bench/probe_conjunction_legibility.py). About three times the
+    # trunk's arithmetic at 64 px.
+    stem: str = "strided"
 
     @property
     def fixed_kernel(self) -> bool:
@@ -162,8 +172,20 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"attribute_supervision is a loss weight, at least 0; got {self.attribute_supervision}")
         if not self.appearance_matching >= 0.0:
             raise UserError(f"appearance_matching is a loss weight, at least 0; got {self.appearance_matching}")
+        if self.stem not in STEMS:
+            raise UserError(f"unknown stem '{self.stem}'; known: {', '.join(STEMS)}")
         if self.fcl_matching_init and not self.use_fcl:
             raise UserError(f"fcl_matching_init starts the FCL head's attention; {self.method} has no FCL head")
+
+
+def trunk(stem: str, channels: int) -> nn.Sequential:
+    """The shallow conv trunk (MlmaConfig.stem): RGB and coordinates, B x 5 x R x R ->
+    B x C x R/4 x R/4."""
+    c = channels
+    if stem == "strided":
+        return nn.Sequential(ConvNormRelu(3 + 2, c, 3, 2), ConvNormRelu(c, c, 3, 2))
+    return nn.Sequential(ConvNormRelu(3 + 2, c, 3), ConvNormRelu(c, c, 3), nn.MaxPool2d(2), ConvNormRelu(c, c, 3),
+                         nn.MaxPool2d(2))
 
 
 class MlmaDaml(MetaModel):
@@ -176,7 +198,7 @@ class MlmaDaml(MetaModel):
         self.output_heads = (("F",) if config.use_fcl else ()) + (("C",) if config.use_cl else ())
         c = config.channels
         self.register_buffer("alphas", torch.tensor(attention_factors(config.num_heads, config.decay)))
-        self.trunk = nn.Sequential(ConvNormRelu(3 + 2, c, 3, 2), ConvNormRelu(c, c, 3, 2))
+        self.trunk = trunk(config.stem, c)
         kernels = [3 if config.fixed_kernel else 2 * k + 1 for k in range(1, config.num_heads + 1)]
         self.heads = nn.ModuleList(ConvNormRelu(c, c, kernel) for kernel in kernels)
         # Each F_k also carries the image's colour at its resolution (RGB and, unless
