@@ -290,3 +290,42 @@ def test_the_full_resolution_stem_keeps_f_k_s_side_and_trains():
         build_model("mlma-daml++", resolution=R, stem="wide")
     with pytest.raises(TypeError):  # a field of the MLMA methods only
         build_model("daml", resolution=R, stem="full")
+
+
+def test_arrival_supervision_trains_the_attention_the_inner_loss_pools_with():
+    torch.manual_seed(0)
+    options = dict(resolution=R, channels=8, colour_corrected_demos=False)
+    model = build_model("mlma-daml++", **options, arrival_supervision=1.0)
+    batch = _batch(tasks=3)
+    assert model.has_pair_loss and model.has_arrival_loss and not model.has_attribute_loss
+    labels = batch.support_labels.task(0)
+    args = (batch.query[:1], batch.support[0], labels, batch.cell_index[:1])
+    loss = model.pair_loss(*args)
+    assert loss > 0
+    loss.backward()
+    assert model.change_attention[0].weight.grad is not None and model.trunk[0].conv.weight.grad is not None
+    assert model.prototypes[0].grad is None  # theta's attention, no prototype
+    model.zero_grad(set_to_none=True)
+    assert model.pair_loss(batch.query[:1], batch.support[0], SupportLabels(labels.place_W, torch.tensor(-1)),
+                           batch.cell_index[:1]) == 0
+    # The attention it trains is the inner loss's: the same logits, so the inner loss is as before.
+    plain = build_model("mlma-daml++", **options)
+    plain.load_state_dict(model.state_dict())
+    torch.testing.assert_close(plain.inner_loss(batch.support[0]), model.inner_loss(batch.support[0]))
+    optimiser = torch.optim.Adam(model.parameters(), 1e-2)
+    seen = [model.arrival_loss(batch.support[0], labels).item()]
+    for _ in range(15):
+        optimiser.zero_grad()
+        model.auxiliary_loss(*args, None).backward()
+        optimiser.step()
+    seen.append(model.arrival_loss(batch.support[0], labels).item())
+    assert seen[-1] < seen[0], seen
+    with pytest.raises(UserError, match="loss weight"):
+        build_model("mlma-daml++", resolution=R, arrival_supervision=-1.0)
+
+
+def test_the_factorial_names_the_stem_and_arrival_switches():
+    from learned.reporting.factorial import switches_of
+    assert switches_of({"stem": "full", "arrival_supervision": 2.0}) == [
+        "arrival supervision 2 (auxiliary)", "full-resolution stem"]
+    assert switches_of({"stem": "strided"}) == []

@@ -146,6 +146,12 @@ class MlmaConfig(MethodConfig):
     # 98% of test1's query bins (bench/probe_conjunction_legibility.py). About three times the
     # trunk's arithmetic at 64 px.
     stem: str = "strided"
+    # Arrival supervision as an auxiliary task (0: off; else its weight): each head's attention
+    # over the demo, the one the inner loss pools the target's descriptor with, is trained
+    # towards the demo's target cell (MlmaDaml.arrival_loss; the label the appearance matching
+    # already reads). Unlike demo_recognition, which trains a separate layer, it trains the
+    # attention the adaptation uses.
+    arrival_supervision: float = 0.0
 
     @property
     def fixed_kernel(self) -> bool:
@@ -170,6 +176,8 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"fcl_negative_slope must lie in [0, 1), got {self.fcl_negative_slope}")
         if not self.attribute_supervision >= 0.0:
             raise UserError(f"attribute_supervision is a loss weight, at least 0; got {self.attribute_supervision}")
+        if not self.arrival_supervision >= 0.0:
+            raise UserError(f"arrival_supervision is a loss weight, at least 0; got {self.arrival_supervision}")
         if not self.appearance_matching >= 0.0:
             raise UserError(f"appearance_matching is a loss weight, at least 0; got {self.appearance_matching}")
         if self.stem not in STEMS:
@@ -267,12 +275,7 @@ class MlmaDaml(MetaModel):
     def inner_loss(self, demo: torch.Tensor, support=None) -> torch.Tensor:
         """Eq. 4 on one demonstration: demo T x 3 x R x R."""
         total = demo.new_zeros(())
-        noise = demo_noise_sigma(demo[0], demo[-1]) if self.config.noise_aware_demos else 0.0
-        appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE, noise).flatten()
-        for k, features in enumerate(self.head_features(demo, descriptor_frames(demo, noise))):
-            change = features[-1] - features[0]
-            # A prior on top of the learned attention: where the object came to rest.
-            logits = self.change_attention[k](change[None]).flatten() + self.change_prior * appeared
+        for k, (features, logits) in enumerate(self._demo_reading(demo)):
             attention = torch.softmax(logits, dim=0)
             # Pooled from the first frame, where the demo ends: the bin as it looked before the
             # object and the hand covered it.
@@ -287,6 +290,39 @@ class MlmaDaml(MetaModel):
             total = total + self.alphas[k] * output.pow(2).mean()
         return total
 
+    def _demo_reading(self, demo: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Each head's F_k of the demo's frames (T x C' x R/4 x R/4) and its attention logits
+        over F_k's cells, where the demo ended: a learned 1 x 1 conv of F_k(last) - F_k(first)
+        plus a fixed prior, the cells where the object's colour appeared."""
+        noise = demo_noise_sigma(demo[0], demo[-1]) if self.config.noise_aware_demos else 0.0
+        appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE, noise).flatten()
+        readings = []
+        for k, features in enumerate(self.head_features(demo, descriptor_frames(demo, noise))):
+            change = features[-1] - features[0]
+            readings.append((features, self.change_attention[k](change[None]).flatten() + self.change_prior * appeared))
+        return readings
+
+    def arrival_loss(self, demo: torch.Tensor, support: SupportLabels | None) -> torch.Tensor:
+        """arrival_supervision: does each head's attention over the demo (the one its inner
+        loss pools the target's descriptor with) put its mass on the demo's target cell? The
+        attention's probability summed over each M x M grid cell, minus the log of the target
+        cell's, weighted by alpha_k; zero where the cell is unknown."""
+        if not self.has_arrival_loss or support is None or int(support.target_cell) < 0:
+            return demo.new_zeros(())
+        with torch.no_grad():
+            read = self.read_demo(demo)
+        m, total = self.config.grid_size, demo.new_zeros(())
+        for k, (features, logits) in enumerate(self._demo_reading(read)):
+            side = features.shape[-1]
+            probability = torch.softmax(logits, dim=0).reshape(1, 1, side, side)
+            cells = nn.functional.adaptive_avg_pool2d(probability, m).flatten() * (side / m) ** 2
+            total = total - self.alphas[k] * torch.log(cells[int(support.target_cell)] + 1e-6)
+        return self.config.arrival_supervision * total
+
+    @property
+    def has_arrival_loss(self) -> bool:
+        return self.config.arrival_supervision > 0.0
+
     def support_loss(self, demo: torch.Tensor, support: SupportLabels | None = None) -> torch.Tensor:
         if not self.config.demo_recognition:
             return demo.new_zeros(())
@@ -295,26 +331,29 @@ class MlmaDaml(MetaModel):
 
     @property
     def has_pair_loss(self) -> bool:
-        return self.config.appearance_matching > 0.0
+        return self.config.appearance_matching > 0.0 or self.has_arrival_loss
 
     def pair_loss(self, query: torch.Tensor, demo: torch.Tensor, support: SupportLabels | None,
                   query_cell: torch.Tensor) -> torch.Tensor:
         """appearance_matching: does the demo's target bin, as F_k's conv channels describe it
-        in the demo's first frame, look most like the query's target cell?"""
-        if not self.has_pair_loss or support is None or int(support.target_cell) < 0:
-            return query.new_zeros(())
-        return self._matching_loss(*self._cell_features(self._first_frame(demo), query), support, query_cell)
+        in the demo's first frame, look most like the query's target cell? Plus arrival_loss."""
+        loss = self.arrival_loss(demo, support)
+        if not self.config.appearance_matching or support is None or int(support.target_cell) < 0:
+            return loss
+        return loss + self._matching_loss(*self._cell_features(self._first_frame(demo), query), support, query_cell)
 
     def auxiliary_loss(self, query: torch.Tensor, demo: torch.Tensor, support: SupportLabels | None,
                        query_cell: torch.Tensor, bins: BinLabels | None) -> torch.Tensor:
-        """pair_loss plus the attribute losses of the query and the demo's first frame, from one
-        pass of F_k over each."""
-        matching = self.has_pair_loss and support is not None and int(support.target_cell) >= 0
+        """pair_loss (arrival and matching) plus the attribute losses of the query and the
+        demo's first frame, the last two from one pass of F_k over each."""
+        matching = self.config.appearance_matching > 0.0 and support is not None and int(support.target_cell) >= 0
         attributes = self.has_attribute_loss and bins is not None
+        loss = self.arrival_loss(demo, support)
         if not (matching or attributes):
-            return query.new_zeros(())
+            return loss
         demo_cells, query_cells = self._cell_features(self._first_frame(demo), query)
-        loss = self._matching_loss(demo_cells, query_cells, support, query_cell) if matching else query.new_zeros(())
+        if matching:
+            loss = loss + self._matching_loss(demo_cells, query_cells, support, query_cell)
         if attributes:
             loss = (loss + self._classified_attributes(query_cells, bins.query_cells, bins.query_attributes)
                     + self._classified_attributes(demo_cells, bins.support_cells, bins.support_attributes))

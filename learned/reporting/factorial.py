@@ -50,6 +50,8 @@ def switches_of(model: dict) -> list[str]:
         switches.append(f"appearance matching {model['appearance_matching']:g} (auxiliary)")
     if model.get("attribute_supervision"):
         switches.append(f"attribute supervision {model['attribute_supervision']:g} (auxiliary)")
+    if model.get("arrival_supervision"):
+        switches.append(f"arrival supervision {model['arrival_supervision']:g} (auxiliary)")
     if model.get("stem", "strided") != "strided":
         switches.append(f"{model['stem']}-resolution stem")
     if model.get("fcl_matching_init"):
