@@ -4,12 +4,18 @@ evaluation pair of a split it reports
 - matching: whether the demo's target cell (first frame) is most like the query's target bin
   among the query's bins in view, by cosine similarity (what appearance matching trains; the
   target is one of eight bins, chance 1/8, and a reader of the colour alone gets 1/4);
+- arrival: whether the attention the inner loss pools the demo's descriptor with (each head's,
+  fused with alpha_k, summed per grid cell) peaks on the demo's target cell;
+- attended_matching and adapted_matching: the matching above with the demo's descriptor pooled
+  by that attention instead of at the true cell, and with the adapted prototypes' conv channels
+  (what the head compares after the inner step);
+- head_on_bins: the adapted CL head's choice among the query's bins in view;
 - with `attribute_supervision` on, the accuracy of the run's attribute layer on the shape and
   the floor pattern of every bin in view in the query frames (four values of each in train
   and test1; chance 1/4).
-No meta-learning and no inner step: it reads theta, so it says whether the features the head
-compares hold the outline and the floor, not whether the head uses them. Prints a results
-document (docs/results_schema.md).
+Matching reads theta alone: it says whether the features the head compares hold the outline
+and the floor; the later measures follow the demo's reading step by step to the head's choice.
+Prints a results document (docs/results_schema.md).
 
     .venv/bin/python bench/attribute_readout.py --checkpoint runs/conjunction/RUN \\
         --data data64/conjunction_test1.h5 --out results/bench/attribute_readout_RUN.json
@@ -25,40 +31,65 @@ import numpy as np
 import torch
 from json_report import bench_document, emit
 from torch import nn
+from torch.func import functional_call
 
 from learned.config import HelpFormatter
 from learned.data.task_data import TaskData, to_images
 from learned.methods.mlma_daml import MlmaDaml
 from learned.training.checkpoint import CheckpointError, load_weights
+from learned.training.maml import InnerLoopConfig
 from learned.training.runs import load_run
+from learned.training.train import adapt_to_demo
 from perception.errors import UserError
 from perception.bin_attributes import SHAPES
 
 
 @torch.no_grad()
-def readout(model: MlmaDaml, data: TaskData) -> dict:
+def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
     model.eval()
-    matched = shapes = patterns = bins_read = pairs_read = 0
+    counts = dict.fromkeys(("matching", "arrival", "attended_matching", "adapted_matching", "head_on_bins"), 0)
+    shapes = patterns = bins_read = pairs_read = 0
     classifier = getattr(model, "attribute_classifier", None)
+    c, m = model.config.channels, model.config.grid_size
     for support, query in data.pairs:
         target = int(data.demo_cell["human"][support])
         cells = data.bin_cells["query"][query]
         seen = cells >= 0
         if target < 0 or not seen.any():
             continue
-        first = model._first_frame(to_images(data.demos["human"][support], "cpu"))
-        demo_cells, query_cells = model._cell_features(first, to_images(data.queries[query][None], "cpu"))
-        demo = nn.functional.normalize(demo_cells[:, target], dim=0)
+        demo_frames = to_images(data.demos["human"][support], "cpu")
+        query_image = to_images(data.queries[query][None], "cpu")
+        demo_cells, query_cells = model._cell_features(model._first_frame(demo_frames), query_image)
         candidates = nn.functional.normalize(query_cells[:, cells[seen]], dim=0)
-        matched += int(cells[seen][int((demo @ candidates).argmax())] == data.cell_index[query])
+        truth = int(data.cell_index[query])
+
+        def chosen_right(descriptor: torch.Tensor) -> int:
+            return int(cells[seen][int((nn.functional.normalize(descriptor, dim=0) @ candidates).argmax())] == truth)
+
+        counts["matching"] += chosen_right(demo_cells[:, target])
+        # Where the inner loss reads the demo: each head's attention, fused with alpha_k.
+        attention, attended = 0.0, 0.0
+        for k, (features, logits) in enumerate(model._demo_reading(model.read_demo(demo_frames))):
+            weights = torch.softmax(logits, dim=0)
+            side = features.shape[-1]
+            attention = attention + model.alphas[k] * nn.functional.adaptive_avg_pool2d(
+                weights.reshape(1, 1, side, side), m).flatten()
+            attended = attended + model.alphas[k] * (features[0][:c].flatten(1) * weights).sum(dim=1)
+        counts["arrival"] += int(int(attention.argmax()) == target)
+        counts["attended_matching"] += chosen_right(attended)
+        phi, buffers = adapt_to_demo(model, demo_frames, None, inner, training=False)
+        counts["adapted_matching"] += chosen_right(sum(model.alphas[k] * phi[f"prototypes.{k}"][:c]
+                                                       for k in range(len(model.prototypes))))
+        logits = functional_call(model, {**phi, **buffers}, (query_image,), {"mode": "predict"})["grid_logits"].flatten()
+        counts["head_on_bins"] += int(cells[seen][int(logits[cells[seen]].argmax())] == truth)
         pairs_read += 1
         if classifier is not None:
             logits = classifier(query_cells[:, cells[seen]].T)
-            truth = data.bin_attributes[query][seen]
-            shapes += int((logits[:, :len(SHAPES)].argmax(1).numpy() == truth[:, 0]).sum())
-            patterns += int((logits[:, len(SHAPES):].argmax(1).numpy() == truth[:, 1]).sum())
+            truth_attributes = data.bin_attributes[query][seen]
+            shapes += int((logits[:, :len(SHAPES)].argmax(1).numpy() == truth_attributes[:, 0]).sum())
+            patterns += int((logits[:, len(SHAPES):].argmax(1).numpy() == truth_attributes[:, 1]).sum())
             bins_read += int(seen.sum())
-    result = {"pairs": pairs_read, "matching_accuracy": matched / max(pairs_read, 1)}
+    result = {"pairs": pairs_read, **{f"{name}_accuracy": count / max(pairs_read, 1) for name, count in counts.items()}}
     if classifier is not None:
         result |= {"bins": bins_read, "shape_accuracy": shapes / bins_read, "pattern_accuracy": patterns / bins_read}
     return result
@@ -80,7 +111,7 @@ def main(argv=None) -> int:
     records = []
     for run in args.checkpoint:
         try:
-            model, _, config = load_run(run)
+            model, train_config, config = load_run(run)
             load_weights(run, model)
         except CheckpointError as error:
             print(f"attribute_readout: {error}", file=sys.stderr)
@@ -90,7 +121,7 @@ def main(argv=None) -> int:
             return 2
         records.append({"run": str(run), "attribute_supervision": config["model"].get("attribute_supervision", 0.0),
                         "appearance_matching": config["model"].get("appearance_matching", 0.0),
-                        **readout(model, data)})
+                        **readout(model, data, train_config.inner)})
     settings = {"data": str(args.data), "threads": args.threads, "chance": {"matching": 1 / 8, "attribute": 1 / 4}}
     emit(bench_document("attribute-readout", settings, records), args.out)
     return 0
