@@ -290,29 +290,34 @@ class MlmaDaml(MetaModel):
             total = total + self.alphas[k] * output.pow(2).mean()
         return total
 
-    def _demo_reading(self, demo: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """Each head's F_k of the demo's frames (T x C' x R/4 x R/4) and its attention logits
-        over F_k's cells, where the demo ended: a learned 1 x 1 conv of F_k(last) - F_k(first)
-        plus a fixed prior, the cells where the object's colour appeared."""
+    def _demo_reading(self, demo: torch.Tensor, ends_only: bool = False) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Each head's F_k of the demo's frames (T x C' x R/4 x R/4; with `ends_only`, of the
+        first and the last frame only, all the attention reads) and its attention logits over
+        F_k's cells, where the demo ended: a learned 1 x 1 conv of F_k(last) - F_k(first) plus
+        a fixed prior, the cells where the object's colour appeared."""
         noise = demo_noise_sigma(demo[0], demo[-1]) if self.config.noise_aware_demos else 0.0
         appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE, noise).flatten()
+        colour = descriptor_frames(demo, noise)
+        if ends_only:
+            demo, colour = demo[[0, -1]], colour[[0, -1]]
         readings = []
-        for k, features in enumerate(self.head_features(demo, descriptor_frames(demo, noise))):
+        for k, features in enumerate(self.head_features(demo, colour)):
             change = features[-1] - features[0]
             readings.append((features, self.change_attention[k](change[None]).flatten() + self.change_prior * appeared))
         return readings
 
-    def arrival_loss(self, demo: torch.Tensor, support: SupportLabels | None) -> torch.Tensor:
+    def arrival_loss(self, demo: torch.Tensor, support: SupportLabels | None, read: torch.Tensor | None = None) -> torch.Tensor:
         """arrival_supervision: does each head's attention over the demo (the one its inner
         loss pools the target's descriptor with) put its mass on the demo's target cell? The
         attention's probability summed over each M x M grid cell, minus the log of the target
-        cell's, weighted by alpha_k; zero where the cell is unknown."""
+        cell's, weighted by alpha_k; zero where the cell is unknown. `read`: the demo as
+        read_demo reads it, when the caller has it."""
         if not self.has_arrival_loss or support is None or int(support.target_cell) < 0:
             return demo.new_zeros(())
-        with torch.no_grad():
-            read = self.read_demo(demo)
+        if read is None:
+            read = self._read(demo)
         m, total = self.config.grid_size, demo.new_zeros(())
-        for k, (features, logits) in enumerate(self._demo_reading(read)):
+        for k, (features, logits) in enumerate(self._demo_reading(read, ends_only=True)):
             side = features.shape[-1]
             probability = torch.softmax(logits, dim=0).reshape(1, 1, side, side)
             cells = nn.functional.adaptive_avg_pool2d(probability, m).flatten() * (side / m) ** 2
@@ -348,10 +353,11 @@ class MlmaDaml(MetaModel):
         demo's first frame, the last two from one pass of F_k over each."""
         matching = self.config.appearance_matching > 0.0 and support is not None and int(support.target_cell) >= 0
         attributes = self.has_attribute_loss and bins is not None
-        loss = self.arrival_loss(demo, support)
+        read = self._read(demo) if (matching or attributes or self.has_arrival_loss) else demo
+        loss = self.arrival_loss(demo, support, read)
         if not (matching or attributes):
             return loss
-        demo_cells, query_cells = self._cell_features(self._first_frame(demo), query)
+        demo_cells, query_cells = self._cell_features(read[:1], query)
         if matching:
             loss = loss + self._matching_loss(demo_cells, query_cells, support, query_cell)
         if attributes:
@@ -360,8 +366,12 @@ class MlmaDaml(MetaModel):
         return loss
 
     def _first_frame(self, demo: torch.Tensor) -> torch.Tensor:
+        return self._read(demo)[:1]
+
+    def _read(self, demo: torch.Tensor) -> torch.Tensor:
+        """The demo as read_demo reads it, as data: no gradient reaches the colour corrector."""
         with torch.no_grad():
-            return self.read_demo(demo)[:1]
+            return self.read_demo(demo)
 
     def _cell_features(self, *frames: torch.Tensor) -> list[torch.Tensor]:
         """F_k's fused conv channels of each 1 x 3 x R x R frame, pooled per grid cell: C x M^2."""
