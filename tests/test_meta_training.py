@@ -245,3 +245,29 @@ def test_a_split_s_bins_are_labelled_for_attribute_supervision_and_pretraining_r
     assert train_main(["--data", str(tiny_train), "--out", str(tmp_path / "streamed"), "--iterations", "1",
                        "--model-option", "attribute_supervision=1.0", "--loader-workers", "1"]) == 2
     assert "attribute_supervision reads each bin's labels" in capsys.readouterr().err
+
+
+def test_the_attribute_readout_follows_a_run_s_reading_of_the_demo(tiny_train, tmp_path, capsys):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parents[1] / "bench"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("attribute_readout", bench / "attribute_readout.py")
+        readout = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(readout)
+    finally:
+        sys.path.remove(str(bench))
+    _train(tiny_train, tmp_path / "run", 1, ["--model-option", "attribute_supervision=1.0",
+                                             "--model-option", "arrival_supervision=1.0", "--model-option", "stem=full",
+                                             "--pretrain-matching-steps", "1", "--pretrain-batch", "2"])
+    out = tmp_path / "readout.json"
+    assert readout.main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train), "--out", str(out)]) == 0
+    (record,) = json.loads(out.read_text())["records"]
+    assert record["pairs"] > 0 and record["attribute_supervision"] == 1.0
+    for name in ("matching", "arrival", "attended_matching", "adapted_matching", "head_on_bins", "shape", "pattern"):
+        assert 0.0 <= record[f"{name}_accuracy"] <= 1.0, name
+    assert readout.main(["--checkpoint", str(tmp_path / "missing"), "--data", str(tiny_train)]) == 2
+    assert "attribute_readout:" in capsys.readouterr().err
