@@ -9,7 +9,8 @@ evaluation pair of a split it reports
 - attended_matching and adapted_matching: the matching above with the demo's descriptor pooled
   by that attention instead of at the true cell, and with the adapted prototypes' conv channels
   (what the head compares after the inner step);
-- head_on_bins: the adapted CL head's choice among the query's bins in view;
+- head_on_bins: the adapted CL head's choice among the query's bins in view (none for a method
+  without a CL head);
 - with `attribute_supervision` on, the accuracy of the run's attribute layer on the shape and
   the floor pattern of every bin in view in the query frames (four values of each in train
   and test1; chance 1/4).
@@ -35,7 +36,7 @@ from torch.func import functional_call
 
 from learned.config import HelpFormatter
 from learned.data.task_data import TaskData, to_images
-from learned.methods.mlma_daml import MlmaDaml
+from learned.methods.mlma_daml import MlmaDaml, grid_cell_sums
 from learned.training.checkpoint import CheckpointError, load_weights
 from learned.training.maml import InnerLoopConfig
 from learned.training.runs import load_run
@@ -72,16 +73,17 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
         for k, (features, logits) in enumerate(model._demo_reading(model.read_demo(demo_frames))):
             weights = torch.softmax(logits, dim=0)
             side = features.shape[-1]
-            attention = attention + model.alphas[k] * nn.functional.adaptive_avg_pool2d(
-                weights.reshape(1, 1, side, side), m).flatten()
+            attention = attention + model.alphas[k] * grid_cell_sums(weights, side, m)
             attended = attended + model.alphas[k] * (features[0][:c].flatten(1) * weights).sum(dim=1)
         counts["arrival"] += int(int(attention.argmax()) == target)
         counts["attended_matching"] += chosen_right(attended)
         phi, buffers = adapt_to_demo(model, demo_frames, None, inner, training=False)
         counts["adapted_matching"] += chosen_right(sum(model.alphas[k] * phi[f"prototypes.{k}"][:c]
                                                        for k in range(len(model.prototypes))))
-        logits = functional_call(model, {**phi, **buffers}, (query_image,), {"mode": "predict"})["grid_logits"].flatten()
-        counts["head_on_bins"] += int(cells[seen][int(logits[cells[seen]].argmax())] == truth)
+        outputs = functional_call(model, {**phi, **buffers}, (query_image,), {"mode": "predict"})
+        if "grid_logits" in outputs:  # an F-only MLMA method has no CL head to read
+            logits = outputs["grid_logits"].flatten()
+            counts["head_on_bins"] += int(cells[seen][int(logits[cells[seen]].argmax())] == truth)
         pairs_read += 1
         if classifier is not None:
             logits = classifier(query_cells[:, cells[seen]].T)
@@ -90,6 +92,8 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
             patterns += int((logits[:, len(SHAPES):].argmax(1).numpy() == truth_attributes[:, 1]).sum())
             bins_read += int(seen.sum())
     result = {"pairs": pairs_read, **{f"{name}_accuracy": count / max(pairs_read, 1) for name, count in counts.items()}}
+    if not model.config.use_cl:
+        result["head_on_bins_accuracy"] = None
     if classifier is not None:
         result |= {"bins": bins_read, "shape_accuracy": shapes / bins_read, "pattern_accuracy": patterns / bins_read}
     return result
@@ -121,6 +125,8 @@ def main(argv=None) -> int:
             return 2
         records.append({"run": str(run), "attribute_supervision": config["model"].get("attribute_supervision", 0.0),
                         "appearance_matching": config["model"].get("appearance_matching", 0.0),
+                        "arrival_supervision": config["model"].get("arrival_supervision", 0.0),
+                        "stem": config["model"].get("stem", "strided"),
                         **readout(model, data, train_config.inner)})
     settings = {"data": str(args.data), "threads": args.threads, "chance": {"matching": 1 / 8, "attribute": 1 / 4}}
     emit(bench_document("attribute-readout", settings, records), args.out)

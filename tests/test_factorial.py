@@ -308,10 +308,13 @@ def test_arrival_supervision_trains_the_attention_the_inner_loss_pools_with():
     model.zero_grad(set_to_none=True)
     assert model.pair_loss(batch.query[:1], batch.support[0], SupportLabels(labels.place_W, torch.tensor(-1)),
                            batch.cell_index[:1]) == 0
-    # The attention it trains is the inner loss's: the same logits, so the inner loss is as before.
-    plain = build_model("mlma-daml++", **options)
-    plain.load_state_dict(model.state_dict())
-    torch.testing.assert_close(plain.inner_loss(batch.support[0]), model.inner_loss(batch.support[0]))
+    # The attention it trains is the inner loss's: reading only the first and last frames gives
+    # the same logits as the inner loss's reading of every frame, on a noisy demo too (whose
+    # first frame is denoised from all of them).
+    noisy = (batch.support[0] + 0.05 * torch.randn_like(batch.support[0])).clamp(0, 1)
+    for demo in (batch.support[0], noisy):
+        for (_, ends), (_, every) in zip(model._demo_reading(demo, ends_only=True), model._demo_reading(demo)):
+            torch.testing.assert_close(ends, every)
     optimiser = torch.optim.Adam(model.parameters(), 1e-2)
     seen = [model.arrival_loss(batch.support[0], labels).item()]
     for _ in range(15):
@@ -322,6 +325,18 @@ def test_arrival_supervision_trains_the_attention_the_inner_loss_pools_with():
     assert seen[-1] < seen[0], seen
     with pytest.raises(UserError, match="loss weight"):
         build_model("mlma-daml++", resolution=R, arrival_supervision=-1.0)
+
+
+def test_grid_cell_sums_partition_the_map_whether_or_not_the_grid_divides_it():
+    from learned.methods.mlma_daml import grid_cell_sums
+    for side in (8, 12, 16):
+        values = torch.softmax(torch.randn(side * side), dim=0)
+        cells = grid_cell_sums(values, side, 8)
+        torch.testing.assert_close(cells.sum(), torch.tensor(1.0))
+        if side % 8 == 0:  # where the grid divides the map, each cell sums its own block
+            k = side // 8
+            blocks = values.reshape(8, k, 8, k).sum((1, 3)).flatten()
+            torch.testing.assert_close(cells, blocks)
 
 
 def test_the_factorial_names_the_stem_and_arrival_switches():

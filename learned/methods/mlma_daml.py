@@ -143,8 +143,8 @@ class MlmaConfig(MethodConfig):
     # and another max-pool (F_k keeps its R/4 side). At 64 px a bin is about 10 pixels across
     # and its floor's stripes, checks and dots one or two: a stride-2 first layer samples them
     # away, where a supervised probe with full-resolution first layers reads the pattern of
-    # 98% of test1's query bins (bench/probe_conjunction_legibility.py). About three times the
-    # trunk's arithmetic at 64 px.
+    # 98% of test1's query bins (bench/probe_conjunction_legibility.py). About three times F_k's
+    # arithmetic (trunk and heads) at 64 px.
     stem: str = "strided"
     # Arrival supervision as an auxiliary task (0: off; else its weight): each head's attention
     # over the demo, the one the inner loss pools the target's descriptor with, is trained
@@ -184,6 +184,14 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"unknown stem '{self.stem}'; known: {', '.join(STEMS)}")
         if self.fcl_matching_init and not self.use_fcl:
             raise UserError(f"fcl_matching_init starts the FCL head's attention; {self.method} has no FCL head")
+
+
+def grid_cell_sums(values: torch.Tensor, side: int, grid_size: int) -> torch.Tensor:
+    """The sum of a side x side map's values (flattened, side^2) over each cell of the M x M
+    grid, the cells an exact partition of the map whether or not M divides its side: M^2."""
+    rows = torch.arange(side, device=values.device) * grid_size // side
+    cells = (rows[:, None] * grid_size + rows[None, :]).flatten()
+    return values.new_zeros(grid_size * grid_size).index_add(0, cells, values)
 
 
 def trunk(stem: str, channels: int) -> nn.Sequential:
@@ -294,7 +302,7 @@ class MlmaDaml(MetaModel):
         """Each head's F_k of the demo's frames (T x C' x R/4 x R/4; with `ends_only`, of the
         first and the last frame only, all the attention reads) and its attention logits over
         F_k's cells, where the demo ended: a learned 1 x 1 conv of F_k(last) - F_k(first) plus
-        a fixed prior, the cells where the object's colour appeared."""
+        a prior of learned weight (change_prior), the cells where the object's colour appeared."""
         noise = demo_noise_sigma(demo[0], demo[-1]) if self.config.noise_aware_demos else 0.0
         appeared = colour_appeared(demo[0], demo[-1], self.config.object_hue, FEATURE_STRIDE, noise).flatten()
         colour = descriptor_frames(demo, noise)
@@ -318,9 +326,7 @@ class MlmaDaml(MetaModel):
             read = self._read(demo)
         m, total = self.config.grid_size, demo.new_zeros(())
         for k, (features, logits) in enumerate(self._demo_reading(read, ends_only=True)):
-            side = features.shape[-1]
-            probability = torch.softmax(logits, dim=0).reshape(1, 1, side, side)
-            cells = nn.functional.adaptive_avg_pool2d(probability, m).flatten() * (side / m) ** 2
+            cells = grid_cell_sums(torch.softmax(logits, dim=0), features.shape[-1], m)
             total = total - self.alphas[k] * torch.log(cells[int(support.target_cell)] + 1e-6)
         return self.config.arrival_supervision * total
 

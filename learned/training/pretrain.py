@@ -19,7 +19,8 @@ from perception.errors import UserError
 def check_pretrainable(model: MetaModel, steps: int) -> None:
     if steps and not (model.has_pair_loss or model.has_attribute_loss):
         raise UserError(f"pretrain_matching_steps needs an auxiliary loss to pretrain on: {model.config.method} has "
-                        "none on (an MLMA method with appearance_matching or attribute_supervision > 0 has one)")
+                        "none on (an MLMA method with appearance_matching, attribute_supervision or "
+                        "arrival_supervision > 0 has one)")
 
 
 def pretrain_pairs(data: TaskData, rng: np.random.Generator, count: int, domain: str) -> list[tuple[int, int]]:

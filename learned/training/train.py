@@ -59,7 +59,8 @@ class TrainConfig:
     loader_workers: int = option(0, "DataLoader worker processes streaming meta-batches from the HDF5 file(s); 0: "
                                  "the split is loaded into memory")
     pretrain_matching_steps: int = option(0, "steps of pretraining on the method's pair loss alone before "
-                                          "meta-training (MLMA's appearance_matching; learned.training.pretrain); 0: none")
+                                          "meta-training (MLMA's appearance_matching, attribute_supervision and "
+                                          "arrival_supervision; learned.training.pretrain); 0: none")
     pretrain_batch: int = option(32, "demo-query pairs per pretraining step")
     precision: str = option("fp32", "the meta-loss's arithmetic: fp32, or bf16 mixed precision (autocast; weights, "
                             "gradients and Adam stay float32; learned.training.precision)")
