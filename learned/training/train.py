@@ -58,7 +58,7 @@ class TrainConfig:
                             "once), auto (the faster measured for the device's type and the image size); same gradients")
     loader_workers: int = option(0, "DataLoader worker processes streaming meta-batches from the HDF5 file(s); 0: "
                                  "the split is loaded into memory")
-    pretrain_matching_steps: int = option(0, "steps of pretraining on the method's pair loss alone before "
+    pretrain_matching_steps: int = option(0, "steps of pretraining on the method's auxiliary losses alone before "
                                           "meta-training (MLMA's appearance_matching, attribute_supervision and "
                                           "arrival_supervision; learned.training.pretrain); 0: none")
     pretrain_batch: int = option(32, "demo-query pairs per pretraining step")
