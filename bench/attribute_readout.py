@@ -60,7 +60,8 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
             continue
         demo_frames = to_images(data.demos["human"][support], "cpu")
         query_image = to_images(data.queries[query][None], "cpu")
-        demo_cells, query_cells = model._cell_features(model._first_frame(demo_frames), query_image)
+        read = model._read(demo_frames)
+        demo_cells, query_cells = model._cell_features(read[:1], query_image)
         candidates = nn.functional.normalize(query_cells[:, cells[seen]], dim=0)
         truth = int(data.cell_index[query])
 
@@ -70,7 +71,7 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
         counts["matching"] += chosen_right(demo_cells[:, target])
         # Where the inner loss reads the demo: each head's attention, fused with alpha_k.
         attention, attended = 0.0, 0.0
-        for k, (features, logits) in enumerate(model._demo_reading(model.read_demo(demo_frames))):
+        for k, (features, logits) in enumerate(model._demo_reading(read)):
             weights = torch.softmax(logits, dim=0)
             side = features.shape[-1]
             attention = attention + model.alphas[k] * grid_cell_sums(weights, side, m)

@@ -347,11 +347,9 @@ class MlmaDaml(MetaModel):
     def pair_loss(self, query: torch.Tensor, demo: torch.Tensor, support: SupportLabels | None,
                   query_cell: torch.Tensor) -> torch.Tensor:
         """appearance_matching: does the demo's target bin, as F_k's conv channels describe it
-        in the demo's first frame, look most like the query's target cell? Plus arrival_loss."""
-        loss = self.arrival_loss(demo, support)
-        if not self.config.appearance_matching or support is None or int(support.target_cell) < 0:
-            return loss
-        return loss + self._matching_loss(*self._cell_features(self._first_frame(demo), query), support, query_cell)
+        in the demo's first frame, look most like the query's target cell? Plus arrival_loss:
+        auxiliary_loss without bins, from one reading of the demo."""
+        return self.auxiliary_loss(query, demo, support, query_cell, None)
 
     def auxiliary_loss(self, query: torch.Tensor, demo: torch.Tensor, support: SupportLabels | None,
                        query_cell: torch.Tensor, bins: BinLabels | None) -> torch.Tensor:
