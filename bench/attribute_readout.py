@@ -128,6 +128,7 @@ def main(argv=None) -> int:
                         "appearance_matching": config["model"].get("appearance_matching", 0.0),
                         "arrival_supervision": config["model"].get("arrival_supervision", 0.0),
                         "stem": config["model"].get("stem", "strided"),
+                        "attribute_reading": config["model"].get("attribute_reading", "cell"),
                         **readout(model, data, train_config.inner)})
     settings = {"data": str(args.data), "threads": args.threads, "chance": {"matching": 1 / 8, "attribute": 1 / 4}}
     emit(bench_document("attribute-readout", settings, records), args.out)

@@ -327,6 +327,50 @@ def test_arrival_supervision_trains_the_attention_the_inner_loss_pools_with():
         build_model("mlma-daml++", resolution=R, arrival_supervision=-1.0)
 
 
+def test_attribute_reading_at_each_location_classifies_every_location_of_a_bin_s_cell():
+    torch.manual_seed(0)
+    options = dict(channels=8, colour_corrected_demos=False, attribute_supervision=1.0)
+    batch = _batch(tasks=1)
+    bins = batch.bins.task(0)
+    # At 32 px F_k is 8 x 8, one location per grid cell: the two readings are the same loss.
+    cell = build_model("mlma-daml++", resolution=R, **options)
+    location = build_model("mlma-daml++", resolution=R, **options, attribute_reading="location")
+    location.load_state_dict(cell.state_dict())
+    args = (batch.query[:1], bins.query_cells, bins.query_attributes)
+    torch.testing.assert_close(location.attribute_loss(*args), cell.attribute_loss(*args))
+    # At 64 px each cell is 2 x 2 locations: the mean of the four locations' cross-entropies.
+    model = build_model("mlma-daml++", resolution=64, **options, attribute_reading="location")
+    query = torch.nn.functional.interpolate(batch.query[:1], size=64)
+    maps = model._fused_conv(query)[0]  # C x 16 x 16
+    seen = int(bins.query_cells[0])
+    assert seen >= 0 and (bins.query_attributes[0] >= 0).all()
+    shape, pattern = (int(v) for v in bins.query_attributes[0])
+    row, col = divmod(seen, 8)
+    logits = model.attribute_classifier(maps[:, 2 * row:2 * row + 2, 2 * col:2 * col + 2].flatten(1).T)
+    expected = (torch.nn.functional.cross_entropy(logits[:, :5], torch.full((4,), shape))
+                + torch.nn.functional.cross_entropy(logits[:, 5:], torch.full((4,), pattern)))
+    one_bin = torch.full_like(bins.query_cells, -1)
+    one_bin[0] = seen
+    torch.testing.assert_close(model.attribute_loss(query, one_bin, bins.query_attributes), expected)
+    # The auxiliary loss reads the same way (its shared-feature sum equals the losses one by one).
+    both = build_model("mlma-daml++", resolution=64, **options, attribute_reading="location", appearance_matching=1.0)
+    demo = torch.nn.functional.interpolate(batch.support[0], size=64)
+    aux = (query, demo, batch.support_labels.task(0), batch.cell_index[:1], bins)
+    torch.testing.assert_close(both.auxiliary_loss(*aux), MetaModel.auxiliary_loss(both, *aux))
+    # It falls with training.
+    optimiser = torch.optim.Adam(model.parameters(), 1e-2)
+    seen_losses = []
+    for _ in range(15):
+        optimiser.zero_grad()
+        loss = model.attribute_loss(query, bins.query_cells, bins.query_attributes)
+        seen_losses.append(loss.item())
+        loss.backward()
+        optimiser.step()
+    assert seen_losses[-1] < seen_losses[0], seen_losses
+    with pytest.raises(UserError, match="attribute_reading"):
+        build_model("mlma-daml++", resolution=R, attribute_reading="pixel")
+
+
 def test_grid_cell_sums_partition_the_map_whether_or_not_the_grid_divides_it():
     from learned.methods.mlma_daml import grid_cell_sums
     for side in (8, 12, 16):

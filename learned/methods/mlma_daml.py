@@ -67,6 +67,7 @@ MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
 FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions
 MATCHING_TEMPERATURE = 0.1  # appearance_matching's cosine similarities are divided by it
 STEMS = ("strided", "full")  # MlmaConfig.stem
+ATTRIBUTE_READINGS = ("cell", "location")  # MlmaConfig.attribute_reading
 
 
 @dataclasses.dataclass
@@ -137,6 +138,14 @@ class MlmaConfig(MethodConfig):
     # neither the inner loss nor the prediction. It makes the channels that appearance
     # matching and the prototype compare hold the outline and the floor, not only the colour.
     attribute_supervision: float = 0.0
+    # Where attribute supervision reads a bin (ATTRIBUTE_READINGS): "cell", the fused conv
+    # channels averaged over the bin's grid cell, one classification per bin; "location",
+    # every F_k location of that cell classified on its own (the cross-entropy averaged over
+    # them), so that each location in a bin's footprint holds the bin's outline and floor
+    # rather than only their average over the cell, wherever in the cell the bin's centre
+    # falls. The classifier is the same linear layer, so a "location" run's readout (the
+    # average over the cell) reads as a "cell" run's does.
+    attribute_reading: str = "cell"
     # The trunk's first layers (STEMS): "strided", two stride-2 3 x 3 convolutions, each head
     # seeing the image at a quarter of its side from the first layer on; "full", two 3 x 3
     # convolutions at the image's own resolution, then a 2 x 2 max-pool, a 3 x 3 convolution
@@ -180,17 +189,25 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"arrival_supervision is a loss weight, at least 0; got {self.arrival_supervision}")
         if not self.appearance_matching >= 0.0:
             raise UserError(f"appearance_matching is a loss weight, at least 0; got {self.appearance_matching}")
+        if self.attribute_reading not in ATTRIBUTE_READINGS:
+            raise UserError(f"unknown attribute_reading '{self.attribute_reading}'; known: {', '.join(ATTRIBUTE_READINGS)}")
         if self.stem not in STEMS:
             raise UserError(f"unknown stem '{self.stem}'; known: {', '.join(STEMS)}")
         if self.fcl_matching_init and not self.use_fcl:
             raise UserError(f"fcl_matching_init starts the FCL head's attention; {self.method} has no FCL head")
 
 
+def location_cells(side: int, grid_size: int, device=None) -> torch.Tensor:
+    """The M x M grid cell of each location of a side x side map (flattened, side^2), the
+    cells an exact partition of the map whether or not M divides its side."""
+    rows = torch.arange(side, device=device) * grid_size // side
+    return (rows[:, None] * grid_size + rows[None, :]).flatten()
+
+
 def grid_cell_sums(values: torch.Tensor, side: int, grid_size: int) -> torch.Tensor:
     """The sum of a side x side map's values (flattened, side^2) over each cell of the M x M
-    grid, the cells an exact partition of the map whether or not M divides its side: M^2."""
-    rows = torch.arange(side, device=values.device) * grid_size // side
-    cells = (rows[:, None] * grid_size + rows[None, :]).flatten()
+    grid (location_cells): M^2."""
+    cells = location_cells(side, grid_size, values.device)
     return values.new_zeros(grid_size * grid_size).index_add(0, cells, values)
 
 
@@ -361,12 +378,15 @@ class MlmaDaml(MetaModel):
         loss = self.arrival_loss(demo, support, read)
         if not (matching or attributes):
             return loss
-        demo_cells, query_cells = self._cell_features(read[:1], query)
+        demo_maps, query_maps = self._fused_conv(read[:1], query)
+        demo_cells, query_cells = (self._pooled(x) for x in (demo_maps, query_maps))
         if matching:
             loss = loss + self._matching_loss(demo_cells, query_cells, support, query_cell)
         if attributes:
-            loss = (loss + self._classified_attributes(query_cells, bins.query_cells, bins.query_attributes)
-                    + self._classified_attributes(demo_cells, bins.support_cells, bins.support_attributes))
+            by_location = self.config.attribute_reading == "location"
+            query_read, demo_read = (query_maps, demo_maps) if by_location else (query_cells, demo_cells)
+            loss = (loss + self._classified_attributes(query_read, bins.query_cells, bins.query_attributes)
+                    + self._classified_attributes(demo_read, bins.support_cells, bins.support_attributes))
         return loss
 
     def _first_frame(self, demo: torch.Tensor) -> torch.Tensor:
@@ -379,10 +399,17 @@ class MlmaDaml(MetaModel):
 
     def _cell_features(self, *frames: torch.Tensor) -> list[torch.Tensor]:
         """F_k's fused conv channels of each 1 x 3 x R x R frame, pooled per grid cell: C x M^2."""
-        c, m = self.config.channels, self.config.grid_size
-        return [nn.functional.adaptive_avg_pool2d(
-            sum(self.alphas[k] * f[:, :c] for k, f in enumerate(self.head_features(images))), m).flatten(2)[0]
-            for images in frames]
+        return [self._pooled(maps) for maps in self._fused_conv(*frames)]
+
+    def _fused_conv(self, *frames: torch.Tensor) -> list[torch.Tensor]:
+        """F_k's conv channels (no RGB, no hue bins) of each 1 x 3 x R x R frame, fused with
+        alpha_k: C x R/4 x R/4."""
+        c = self.config.channels
+        return [sum(self.alphas[k] * f[0, :c] for k, f in enumerate(self.head_features(images))) for images in frames]
+
+    def _pooled(self, maps: torch.Tensor) -> torch.Tensor:
+        """C x S x S -> the average over each M x M grid cell, C x M^2."""
+        return nn.functional.adaptive_avg_pool2d(maps, self.config.grid_size).flatten(1)
 
     def _matching_loss(self, demo_cells, query_cells, support: SupportLabels, query_cell: torch.Tensor) -> torch.Tensor:
         demo_cells, query_cells = (nn.functional.normalize(x, dim=0) for x in (demo_cells, query_cells))
@@ -398,16 +425,27 @@ class MlmaDaml(MetaModel):
         fused conv channels at the bin's cell of `images` (1 x 3 x R x R)?"""
         if not self.has_attribute_loss:
             return images.new_zeros(())
-        return self._classified_attributes(self._cell_features(images)[0], cells, attributes)
+        maps = self._fused_conv(images)[0]
+        return self._classified_attributes(maps if self.config.attribute_reading == "location" else self._pooled(maps),
+                                           cells, attributes)
 
-    def _classified_attributes(self, pooled: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+    def _classified_attributes(self, features: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+        """features: C x M^2 (a bin read at its cell's average) or C x S x S (read at each
+        location of its cell, attribute_reading "location")."""
         seen = (cells >= 0) & (attributes >= 0).all(dim=-1)
         if not bool(seen.any()):
-            return pooled.new_zeros(())
-        logits = self.attribute_classifier(pooled[:, cells[seen]].T)  # bins x (shapes + patterns)
+            return features.new_zeros(())
+        cells, labels = cells[seen], attributes[seen]
+        if features.dim() == 3:  # every location of each bin's cell, one row each
+            side = features.shape[-1]
+            bin_index, location = (location_cells(side, self.config.grid_size, features.device)[None] == cells[:, None]).nonzero(as_tuple=True)
+            rows, labels = features.flatten(1)[:, location].T, labels[bin_index]
+        else:
+            rows = features[:, cells].T
+        logits = self.attribute_classifier(rows)  # rows x (shapes + patterns)
         shapes, patterns = logits[:, :len(SHAPES)], logits[:, len(SHAPES):]
-        loss = (nn.functional.cross_entropy(shapes, attributes[seen][:, 0])
-                + nn.functional.cross_entropy(patterns, attributes[seen][:, 1]))
+        loss = (nn.functional.cross_entropy(shapes, labels[:, 0])
+                + nn.functional.cross_entropy(patterns, labels[:, 1]))
         return self.config.attribute_supervision * loss
 
     def predict(self, query: torch.Tensor, demo=None) -> dict[str, torch.Tensor]:

@@ -49,7 +49,8 @@ def switches_of(model: dict) -> list[str]:
     if model.get("appearance_matching"):
         switches.append(f"appearance matching {model['appearance_matching']:g} (auxiliary)")
     if model.get("attribute_supervision"):
-        switches.append(f"attribute supervision {model['attribute_supervision']:g} (auxiliary)")
+        where = " at each location" if model.get("attribute_reading", "cell") == "location" else ""
+        switches.append(f"attribute supervision {model['attribute_supervision']:g}{where} (auxiliary)")
     if model.get("arrival_supervision"):
         switches.append(f"arrival supervision {model['arrival_supervision']:g} (auxiliary)")
     if model.get("stem", "strided") != "strided":
