@@ -13,7 +13,8 @@ evaluation pair of a split it reports
   without a CL head);
 - with `attribute_supervision` on, the accuracy of the run's attribute layer on the shape and
   the floor pattern of every bin in view in the query frames (four values of each in train
-  and test1; chance 1/4).
+  and test1; chance 1/4), read at each cell's average (a run trained with attribute_reading
+  "location" too).
 Matching reads theta alone: it says whether the features the head compares hold the outline
 and the floor; the later measures follow the demo's reading step by step to the head's choice.
 Prints a results document (docs/results_schema.md).

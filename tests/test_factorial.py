@@ -352,6 +352,21 @@ def test_attribute_reading_at_each_location_classifies_every_location_of_a_bin_s
     one_bin = torch.full_like(bins.query_cells, -1)
     one_bin[0] = seen
     torch.testing.assert_close(model.attribute_loss(query, one_bin, bins.query_attributes), expected)
+    # Every bin at once, with one out of view and two sharing a cell: each location of a bin's
+    # cell is a row with that bin's labels.
+    cells, attributes = bins.query_cells.clone(), bins.query_attributes.clone()
+    cells[1], cells[2] = -1, cells[3]
+    assert cells[3] >= 0 and not torch.equal(attributes[2], attributes[3])
+    rows, labels = [], []
+    for cell_index, label in zip(cells.tolist(), attributes):
+        if cell_index >= 0 and (label >= 0).all():
+            row, col = divmod(cell_index, 8)
+            rows.append(maps[:, 2 * row:2 * row + 2, 2 * col:2 * col + 2].flatten(1).T)
+            labels.append(label.expand(4, 2))
+    logits, labels = model.attribute_classifier(torch.cat(rows)), torch.cat(labels)
+    expected = (torch.nn.functional.cross_entropy(logits[:, :5], labels[:, 0])
+                + torch.nn.functional.cross_entropy(logits[:, 5:], labels[:, 1]))
+    torch.testing.assert_close(model.attribute_loss(query, cells, attributes), expected)
     # The auxiliary loss reads the same way (its shared-feature sum equals the losses one by one).
     both = build_model("mlma-daml++", resolution=64, **options, attribute_reading="location", appearance_matching=1.0)
     demo = torch.nn.functional.interpolate(batch.support[0], size=64)
@@ -369,6 +384,10 @@ def test_attribute_reading_at_each_location_classifies_every_location_of_a_bin_s
     assert seen_losses[-1] < seen_losses[0], seen_losses
     with pytest.raises(UserError, match="attribute_reading"):
         build_model("mlma-daml++", resolution=R, attribute_reading="pixel")
+    with pytest.raises(UserError, match="attribute_supervision is off"):
+        build_model("mlma-daml++", resolution=R, attribute_reading="location")
+    with pytest.raises(UserError, match="does not divide"):
+        build_model("mlma-daml++", resolution=48, attribute_supervision=1.0, attribute_reading="location")
 
 
 def test_grid_cell_sums_partition_the_map_whether_or_not_the_grid_divides_it():
@@ -388,3 +407,6 @@ def test_the_factorial_names_the_stem_and_arrival_switches():
     assert switches_of({"stem": "full", "arrival_supervision": 2.0}) == [
         "arrival supervision 2 (auxiliary)", "full-resolution stem"]
     assert switches_of({"stem": "strided"}) == []
+    assert switches_of({"attribute_supervision": 3.0, "attribute_reading": "location"}) == [
+        "attribute supervision 3 at each location (auxiliary)"]
+    assert switches_of({"attribute_supervision": 3.0, "attribute_reading": "cell"}) == ["attribute supervision 3 (auxiliary)"]

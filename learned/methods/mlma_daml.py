@@ -144,7 +144,8 @@ class MlmaConfig(MethodConfig):
     # them), so that each location in a bin's footprint holds the bin's outline and floor
     # rather than only their average over the cell, wherever in the cell the bin's centre
     # falls. The classifier is the same linear layer, so a "location" run's readout (the
-    # average over the cell) reads as a "cell" run's does.
+    # average over the cell) reads as a "cell" run's does. It needs grid cells of whole
+    # locations: the grid side divides F_k's side R/4.
     attribute_reading: str = "cell"
     # The trunk's first layers (STEMS): "strided", two stride-2 3 x 3 convolutions, each head
     # seeing the image at a quarter of its side from the first layer on; "full", two 3 x 3
@@ -191,6 +192,13 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"appearance_matching is a loss weight, at least 0; got {self.appearance_matching}")
         if self.attribute_reading not in ATTRIBUTE_READINGS:
             raise UserError(f"unknown attribute_reading '{self.attribute_reading}'; known: {', '.join(ATTRIBUTE_READINGS)}")
+        if self.attribute_reading == "location":
+            if not self.attribute_supervision:
+                raise UserError("attribute_reading 'location' says where attribute supervision reads a bin; "
+                                "attribute_supervision is off")
+            if (self.resolution // FEATURE_STRIDE) % self.grid_size:
+                raise UserError(f"attribute_reading 'location' needs grid cells of whole F_k locations: grid_size "
+                                f"{self.grid_size} does not divide F_k's side {self.resolution // FEATURE_STRIDE}")
         if self.stem not in STEMS:
             raise UserError(f"unknown stem '{self.stem}'; known: {', '.join(STEMS)}")
         if self.fcl_matching_init and not self.use_fcl:
