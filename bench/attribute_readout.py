@@ -4,6 +4,9 @@ evaluation pair of a split it reports
 - matching: whether the demo's target cell (first frame) is most like the query's target bin
   among the query's bins in view, by cosine similarity (what appearance matching trains; the
   target is one of eight bins, chance 1/8, and a reader of the colour alone gets 1/4);
+- hue_matching: the same with the cells' hue histograms' cosine similarity added to the conv
+  channels' (MlmaDaml.matching_similarity; what matching_reads_hue trains): whether the conv
+  channels tell apart the bins the colour leaves (half of a scene's eight share its colour);
 - arrival: whether the attention the inner loss pools the demo's descriptor with (each head's,
   fused with alpha_k, summed per grid cell) peaks on the demo's target cell;
 - attended_matching and adapted_matching: the matching above with the demo's descriptor pooled
@@ -49,7 +52,8 @@ from perception.bin_attributes import SHAPES
 @torch.no_grad()
 def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
     model.eval()
-    counts = dict.fromkeys(("matching", "arrival", "attended_matching", "adapted_matching", "head_on_bins"), 0)
+    counts = dict.fromkeys(("matching", "hue_matching", "arrival", "attended_matching", "adapted_matching",
+                            "head_on_bins"), 0)
     shapes = patterns = bins_read = pairs_read = 0
     classifier = getattr(model, "attribute_classifier", None)
     c, m = model.config.channels, model.config.grid_size
@@ -70,6 +74,9 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
             return int(cells[seen][int((nn.functional.normalize(descriptor, dim=0) @ candidates).argmax())] == truth)
 
         counts["matching"] += chosen_right(demo_cells[:, target])
+        if model.config.hue_bins:  # the same with the cells' hue histograms added (matching_reads_hue's score)
+            similarity = model.matching_similarity(demo_cells, query_cells, target, model._cell_hues(read[:1], query_image))
+            counts["hue_matching"] += int(cells[seen][int(similarity[cells[seen]].argmax())] == truth)
         # Where the inner loss reads the demo: each head's attention, fused with alpha_k.
         attention, attended = 0.0, 0.0
         for k, (features, logits) in enumerate(model._demo_reading(read)):
@@ -96,6 +103,8 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
     result = {"pairs": pairs_read, **{f"{name}_accuracy": count / max(pairs_read, 1) for name, count in counts.items()}}
     if not model.config.use_cl:
         result["head_on_bins_accuracy"] = None
+    if not model.config.hue_bins:
+        result["hue_matching_accuracy"] = None
     if classifier is not None:
         result |= {"bins": bins_read, "shape_accuracy": shapes / bins_read, "pattern_accuracy": patterns / bins_read}
     return result
@@ -130,6 +139,7 @@ def main(argv=None) -> int:
                         "arrival_supervision": config["model"].get("arrival_supervision", 0.0),
                         "stem": config["model"].get("stem", "strided"),
                         "attribute_reading": config["model"].get("attribute_reading", "cell"),
+                        "matching_reads_hue": config["model"].get("matching_reads_hue", False),
                         **readout(model, data, train_config.inner)})
     settings = {"data": str(args.data), "threads": args.threads, "chance": {"matching": 1 / 8, "attribute": 1 / 4}}
     emit(bench_document("attribute-readout", settings, records), args.out)

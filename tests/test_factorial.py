@@ -229,6 +229,41 @@ def test_appearance_matching_pulls_the_demo_s_target_towards_the_query_s_and_tra
         build_model("daml", resolution=R, appearance_matching=1.0)
 
 
+def test_matching_reads_hue_adds_the_cells_hue_histograms_to_the_conv_channels_similarity():
+    torch.manual_seed(0)
+    options = dict(resolution=R, channels=8, colour_corrected_demos=False, appearance_matching=1.0)
+    model = build_model("mlma-daml++", **options, matching_reads_hue=True)
+    conv_only = build_model("mlma-daml++", **options)
+    conv_only.load_state_dict(model.state_dict())
+    batch = _batch(tasks=1)
+    labels, query, demo = batch.support_labels.task(0), batch.query[:1], batch.support[0]
+    target = int(labels.target_cell)
+    demo_cells, query_cells = model._cell_features(demo[:1], query)
+    demo_hue, query_hue = model._cell_hues(demo[:1], query)
+    assert demo_hue.shape == (model.config.hue_bins, 64) and demo_hue.sum() > 0
+    normal = torch.nn.functional.normalize
+    expected = (normal(demo_cells, dim=0)[:, target] @ normal(query_cells, dim=0)
+                + normal(demo_hue, dim=0)[:, target] @ normal(query_hue, dim=0)) / 0.1
+    torch.testing.assert_close(model.matching_similarity(demo_cells, query_cells, target, [demo_hue, query_hue]), expected)
+    loss = model.pair_loss(query, demo, labels, batch.cell_index[:1])
+    torch.testing.assert_close(loss, torch.nn.functional.cross_entropy(expected[None], batch.cell_index[:1]))
+    assert not torch.isclose(loss, conv_only.pair_loss(query, demo, labels, batch.cell_index[:1]))
+    # The histograms have no weights: the gradient reaches the conv channels only, and the loss falls.
+    optimiser = torch.optim.Adam(model.parameters(), 1e-2)
+    seen = []
+    for _ in range(15):
+        optimiser.zero_grad()
+        loss = model.pair_loss(query, demo, labels, batch.cell_index[:1])
+        seen.append(loss.item())
+        loss.backward()
+        optimiser.step()
+    assert seen[-1] < seen[0], seen
+    with pytest.raises(UserError, match="matching_reads_hue"):
+        build_model("mlma-daml++", resolution=R, matching_reads_hue=True)
+    with pytest.raises(UserError, match="matching_reads_hue"):
+        build_model("mlma-daml++", **{**options, "hue_bins": 0}, matching_reads_hue=True)
+
+
 def test_attribute_supervision_trains_the_trunk_on_each_bin_s_shape_and_pattern():
     torch.manual_seed(0)
     options = dict(resolution=R, channels=8, colour_corrected_demos=False)
@@ -410,3 +445,5 @@ def test_the_factorial_names_the_stem_and_arrival_switches():
     assert switches_of({"attribute_supervision": 3.0, "attribute_reading": "location"}) == [
         "attribute supervision 3 at each location (auxiliary)"]
     assert switches_of({"attribute_supervision": 3.0, "attribute_reading": "cell"}) == ["attribute supervision 3 (auxiliary)"]
+    assert switches_of({"appearance_matching": 1.0, "matching_reads_hue": True}) == [
+        "appearance matching 1 with the hue histograms (auxiliary)"]

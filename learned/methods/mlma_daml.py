@@ -130,6 +130,13 @@ class MlmaConfig(MethodConfig):
     # apart by how they look, shape and floor pattern included, with the labels the outer loss
     # already has; its output reaches neither the inner loss nor the prediction.
     appearance_matching: float = 0.0
+    # Appearance matching also reads the colour (off: the conv channels alone): each cell's
+    # similarity to the demo's target cell gains the cosine similarity of the two cells' hue
+    # histograms (pooled like F_k's hue bins, no weights) over the same temperature, so cells
+    # of another colour are told apart by the histograms and the loss trains the conv channels
+    # on what tells apart the bins of the demo's colour: their outline and floor. Needs
+    # appearance_matching and hue_bins.
+    matching_reads_hue: bool = False
     # Attribute supervision as an auxiliary task (0: off; else its weight): a linear layer
     # reads the fused conv channels of F_k (no RGB, no hue bins), pooled over each bin's grid
     # cell, and classifies the bin's shape and its floor pattern (cross-entropy, the two
@@ -199,6 +206,9 @@ class MlmaConfig(MethodConfig):
             if (self.resolution // FEATURE_STRIDE) % self.grid_size:
                 raise UserError(f"attribute_reading 'location' needs grid cells of whole F_k locations: grid_size "
                                 f"{self.grid_size} does not divide F_k's side {self.resolution // FEATURE_STRIDE}")
+        if self.matching_reads_hue and not (self.appearance_matching > 0.0 and self.hue_bins):
+            raise UserError("matching_reads_hue adds the hue histograms to appearance matching; it needs "
+                            "appearance_matching above 0 and hue_bins above 0")
         if self.stem not in STEMS:
             raise UserError(f"unknown stem '{self.stem}'; known: {', '.join(STEMS)}")
         if self.fcl_matching_init and not self.use_fcl:
@@ -389,7 +399,8 @@ class MlmaDaml(MetaModel):
         demo_maps, query_maps = self._fused_conv(read[:1], query)
         demo_cells, query_cells = (self._pooled(x) for x in (demo_maps, query_maps))
         if matching:
-            loss = loss + self._matching_loss(demo_cells, query_cells, support, query_cell)
+            hues = self._cell_hues(read[:1], query) if self.config.matching_reads_hue else None
+            loss = loss + self._matching_loss(demo_cells, query_cells, support, query_cell, hues)
         if attributes:
             by_location = self.config.attribute_reading == "location"
             query_read, demo_read = (query_maps, demo_maps) if by_location else (query_cells, demo_cells)
@@ -419,9 +430,28 @@ class MlmaDaml(MetaModel):
         """C x S x S -> the average over each M x M grid cell, C x M^2."""
         return nn.functional.adaptive_avg_pool2d(maps, self.config.grid_size).flatten(1)
 
-    def _matching_loss(self, demo_cells, query_cells, support: SupportLabels, query_cell: torch.Tensor) -> torch.Tensor:
+    def _cell_hues(self, *frames: torch.Tensor) -> list[torch.Tensor]:
+        """The hue histogram of each 1 x 3 x R x R frame averaged over each grid cell (the
+        channels F_k carries, pooled like _pooled pools them): hue_bins x M^2."""
+        config = self.config
+        return [self._pooled(hue_histogram(images[0], config.hue_bins, config.hue_saturation_floor)) for images in frames]
+
+    def matching_similarity(self, demo_cells: torch.Tensor, query_cells: torch.Tensor, target_cell: int,
+                            hues: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """The demo's target cell against every query cell, as appearance matching scores them:
+        the cosine similarity of the fused conv channels (C x M^2 each), plus with `hues` (the
+        demo's and the query's _cell_hues) that of the hue histograms, over
+        MATCHING_TEMPERATURE: M^2."""
         demo_cells, query_cells = (nn.functional.normalize(x, dim=0) for x in (demo_cells, query_cells))
-        similarity = demo_cells[:, int(support.target_cell)] @ query_cells / MATCHING_TEMPERATURE
+        similarity = demo_cells[:, target_cell] @ query_cells
+        if hues is not None:
+            demo_hue, query_hue = (nn.functional.normalize(x, dim=0) for x in hues)
+            similarity = similarity + demo_hue[:, target_cell] @ query_hue
+        return similarity / MATCHING_TEMPERATURE
+
+    def _matching_loss(self, demo_cells, query_cells, support: SupportLabels, query_cell: torch.Tensor,
+                       hues: list[torch.Tensor] | None = None) -> torch.Tensor:
+        similarity = self.matching_similarity(demo_cells, query_cells, int(support.target_cell), hues)
         return self.config.appearance_matching * nn.functional.cross_entropy(similarity[None], query_cell.reshape(1))
 
     @property

@@ -47,7 +47,8 @@ def switches_of(model: dict) -> list[str]:
     if model.get("fcl_negative_slope", 0.0):
         switches.append(f"FCL leaky ReLU {model['fcl_negative_slope']:g}")
     if model.get("appearance_matching"):
-        switches.append(f"appearance matching {model['appearance_matching']:g} (auxiliary)")
+        hue = " with the hue histograms" if model.get("matching_reads_hue") else ""
+        switches.append(f"appearance matching {model['appearance_matching']:g}{hue} (auxiliary)")
     if model.get("attribute_supervision"):
         where = " at each location" if model.get("attribute_reading", "cell") == "location" else ""
         switches.append(f"attribute supervision {model['attribute_supervision']:g}{where} (auxiliary)")
