@@ -248,18 +248,7 @@ def test_a_split_s_bins_are_labelled_for_attribute_supervision_and_pretraining_r
 
 
 def test_the_attribute_readout_follows_a_run_s_reading_of_the_demo(tiny_train, tmp_path, capsys):
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    bench = Path(__file__).resolve().parents[1] / "bench"
-    sys.path.insert(0, str(bench))
-    try:
-        spec = importlib.util.spec_from_file_location("attribute_readout", bench / "attribute_readout.py")
-        readout = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(readout)
-    finally:
-        sys.path.remove(str(bench))
+    readout = _bench_module("attribute_readout")
     _train(tiny_train, tmp_path / "run", 1, ["--model-option", "attribute_supervision=1.0",
                                              "--model-option", "arrival_supervision=1.0", "--model-option", "stem=full",
                                              "--pretrain-matching-steps", "1", "--pretrain-batch", "2"])
@@ -267,7 +256,35 @@ def test_the_attribute_readout_follows_a_run_s_reading_of_the_demo(tiny_train, t
     assert readout.main(["--checkpoint", str(tmp_path / "run"), "--data", str(tiny_train), "--out", str(out)]) == 0
     (record,) = json.loads(out.read_text())["records"]
     assert record["pairs"] > 0 and record["attribute_supervision"] == 1.0
-    for name in ("matching", "arrival", "attended_matching", "adapted_matching", "head_on_bins", "shape", "pattern"):
+    for name in ("matching", "hue_matching", "arrival", "attended_matching", "adapted_matching", "head_on_bins", "shape",
+                 "pattern"):
         assert 0.0 <= record[f"{name}_accuracy"] <= 1.0, name
     assert readout.main(["--checkpoint", str(tmp_path / "missing"), "--data", str(tiny_train)]) == 2
     assert "attribute_readout:" in capsys.readouterr().err
+    # The frozen-feature probes read the same run: every reading of both attributes.
+    probes = _bench_module("probe_frozen_features")
+    out = tmp_path / "probes.json"
+    assert probes.main(["--checkpoint", str(tmp_path / "run"), "--train", str(tiny_train), "--test", str(tiny_train),
+                        "--steps", "5", "--out", str(out)]) == 0
+    records = json.loads(out.read_text())["records"]
+    assert {(r["attribute"], r["reading"]) for r in records} == {
+        (attribute, reading) for attribute in ("shape", "pattern") for reading in probes.READINGS}
+    assert all(0.0 <= r["test_accuracy"] <= 1.0 and r["train_bins"] > 0 for r in records)
+    assert probes.main(["--checkpoint", str(tmp_path / "missing"), "--train", str(tiny_train), "--test", str(tiny_train)]) == 2
+    assert "probe_frozen_features:" in capsys.readouterr().err
+
+
+def _bench_module(name: str):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parents[1] / "bench"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location(name, bench / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(bench))
+    return module
