@@ -63,7 +63,7 @@ def bin_readings(model: MlmaDaml, data: TaskData, limit: int) -> tuple[dict[str,
             readings["cell locations"].append(block.flatten())
             labels.append(torch.as_tensor(attributes))
     if not labels:
-        raise SystemExit(f"probe_frozen_features: no labelled bin in view in {data.split} (a conjunction-track split?)")
+        raise UserError(f"no labelled bin in view in the {data.split} split (a conjunction-track split?)")
     return {name: torch.stack(rows) for name, rows in readings.items()}, torch.stack(labels).long()
 
 
@@ -127,7 +127,21 @@ def main(argv=None) -> int:
             print(f"probe_frozen_features: {run} is a {config.get('method')} run; this reads MLMA runs", file=sys.stderr)
             return 2
         model.eval()
-        records += [{"run": str(run), **record} for record in probe_run(model, train, test, args.queries, args.steps, args.seed)]
+        for data in (train, test):
+            if (data.resolution, data.grid_size) != (model.config.resolution, model.config.grid_size):
+                print(f"probe_frozen_features: {run} reads {model.config.resolution} px frames on a {model.config.grid_size} "
+                      f"x {model.config.grid_size} grid; the {data.split} split is {data.resolution} px, grid "
+                      f"{data.grid_size}", file=sys.stderr)
+                return 2
+        if (model.config.resolution // 4) % model.config.grid_size:
+            print(f"probe_frozen_features: {run}'s grid does not divide its feature map", file=sys.stderr)
+            return 2
+        try:
+            records += [{"run": str(run), **record}
+                        for record in probe_run(model, train, test, args.queries, args.steps, args.seed)]
+        except UserError as error:
+            print(f"probe_frozen_features: {error}", file=sys.stderr)
+            return 2
     settings = {"train": str(args.train), "test": str(args.test), "queries": args.queries, "steps": args.steps,
                 "seed": args.seed, "threads": args.threads}
     emit(bench_document("frozen-feature-probe", settings, records), args.out)

@@ -434,7 +434,8 @@ class MlmaDaml(MetaModel):
         """The hue histogram of each 1 x 3 x R x R frame averaged over each grid cell (the
         channels F_k carries, pooled like _pooled pools them): hue_bins x M^2."""
         config = self.config
-        return [self._pooled(hue_histogram(images[0], config.hue_bins, config.hue_saturation_floor)) for images in frames]
+        return [self._pooled(nn.functional.avg_pool2d(hue_histogram(images[0], config.hue_bins, config.hue_saturation_floor),
+                                                      FEATURE_STRIDE)) for images in frames]
 
     def matching_similarity(self, demo_cells: torch.Tensor, query_cells: torch.Tensor, target_cell: int,
                             hues: list[torch.Tensor] | None = None) -> torch.Tensor:
