@@ -35,15 +35,14 @@ from pathlib import Path
 import numpy as np
 import torch
 from json_report import bench_document, emit
+from mlma_run import load_mlma_run
 from torch import nn
 from torch.func import functional_call
 
 from learned.config import HelpFormatter
 from learned.data.task_data import TaskData, to_images
 from learned.methods.mlma_daml import MlmaDaml, grid_cell_sums
-from learned.training.checkpoint import CheckpointError, load_weights
 from learned.training.maml import InnerLoopConfig
-from learned.training.runs import load_run
 from learned.training.train import adapt_to_demo
 from perception.errors import UserError
 from perception.bin_attributes import SHAPES
@@ -126,13 +125,9 @@ def main(argv=None) -> int:
     records = []
     for run in args.checkpoint:
         try:
-            model, train_config, config = load_run(run)
-            load_weights(run, model)
-        except CheckpointError as error:
+            model, train_config, config = load_mlma_run(run)
+        except UserError as error:
             print(f"attribute_readout: {error}", file=sys.stderr)
-            return 2
-        if not isinstance(model, MlmaDaml):
-            print(f"attribute_readout: {run} is a {config.get('method')} run; this reads MLMA runs", file=sys.stderr)
             return 2
         records.append({"run": str(run), "attribute_supervision": config["model"].get("attribute_supervision", 0.0),
                         "appearance_matching": config["model"].get("appearance_matching", 0.0),

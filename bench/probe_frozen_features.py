@@ -26,13 +26,12 @@ from pathlib import Path
 import numpy as np
 import torch
 from json_report import bench_document, emit
+from mlma_run import load_mlma_run
 from torch import nn
 
 from learned.config import HelpFormatter
 from learned.data.task_data import TaskData, to_images
 from learned.methods.mlma_daml import MlmaDaml
-from learned.training.checkpoint import CheckpointError, load_weights
-from learned.training.runs import load_run
 from perception.errors import UserError
 from perception.bin_attributes import PATTERNS, SHAPES
 
@@ -118,15 +117,10 @@ def main(argv=None) -> int:
     records = []
     for run in args.checkpoint:
         try:
-            model, _, config = load_run(run)
-            load_weights(run, model)
-        except CheckpointError as error:
+            model, _, _ = load_mlma_run(run)
+        except UserError as error:
             print(f"probe_frozen_features: {error}", file=sys.stderr)
             return 2
-        if not isinstance(model, MlmaDaml):
-            print(f"probe_frozen_features: {run} is a {config.get('method')} run; this reads MLMA runs", file=sys.stderr)
-            return 2
-        model.eval()
         for data in (train, test):
             if (data.resolution, data.grid_size) != (model.config.resolution, model.config.grid_size):
                 print(f"probe_frozen_features: {run} reads {model.config.resolution} px frames on a {model.config.grid_size} "

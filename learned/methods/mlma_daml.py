@@ -302,8 +302,13 @@ class MlmaDaml(MetaModel):
         """images: B x 3 x R x R in [0, 1] -> F_k, each B x C x R/4 x R/4; the colour channels
         from `colour_images` when given (a noisy demo's denoised frames)."""
         shallow = self.trunk(add_coordinates(images))
-        colour = nn.functional.avg_pool2d(self.colour_channels(images if colour_images is None else colour_images), FEATURE_STRIDE)
+        colour = self._colour_maps(images if colour_images is None else colour_images)
         return [torch.cat([head(shallow), colour], dim=1) for head in self.heads]
+
+    def _colour_maps(self, images: torch.Tensor) -> torch.Tensor:
+        """The colour channels every F_k carries (RGB, then the hue bins) at F_k's resolution:
+        B x (3 + hue_bins) x R/4 x R/4."""
+        return nn.functional.avg_pool2d(self.colour_channels(images), FEATURE_STRIDE)
 
     def colour_channels(self, images: torch.Tensor) -> torch.Tensor:
         if not self.config.hue_bins:
@@ -402,10 +407,8 @@ class MlmaDaml(MetaModel):
             hues = self._cell_hues(read[:1], query) if self.config.matching_reads_hue else None
             loss = loss + self._matching_loss(demo_cells, query_cells, support, query_cell, hues)
         if attributes:
-            by_location = self.config.attribute_reading == "location"
-            query_read, demo_read = (query_maps, demo_maps) if by_location else (query_cells, demo_cells)
-            loss = (loss + self._classified_attributes(query_read, bins.query_cells, bins.query_attributes)
-                    + self._classified_attributes(demo_read, bins.support_cells, bins.support_attributes))
+            loss = (loss + self._classified_attributes(query_maps, bins.query_cells, bins.query_attributes)
+                    + self._classified_attributes(demo_maps, bins.support_cells, bins.support_attributes))
         return loss
 
     def _first_frame(self, demo: torch.Tensor) -> torch.Tensor:
@@ -431,11 +434,8 @@ class MlmaDaml(MetaModel):
         return nn.functional.adaptive_avg_pool2d(maps, self.config.grid_size).flatten(1)
 
     def _cell_hues(self, *frames: torch.Tensor) -> list[torch.Tensor]:
-        """The hue histogram of each 1 x 3 x R x R frame averaged over each grid cell (the
-        channels F_k carries, pooled like _pooled pools them): hue_bins x M^2."""
-        config = self.config
-        return [self._pooled(nn.functional.avg_pool2d(hue_histogram(images[0], config.hue_bins, config.hue_saturation_floor),
-                                                      FEATURE_STRIDE)) for images in frames]
+        """F_k's hue bins of each 1 x 3 x R x R frame averaged over each grid cell: hue_bins x M^2."""
+        return [self._pooled(self._colour_maps(images)[0, 3:]) for images in frames]
 
     def matching_similarity(self, demo_cells: torch.Tensor, query_cells: torch.Tensor, target_cell: int,
                             hues: list[torch.Tensor] | None = None) -> torch.Tensor:
@@ -464,23 +464,21 @@ class MlmaDaml(MetaModel):
         fused conv channels at the bin's cell of `images` (1 x 3 x R x R)?"""
         if not self.has_attribute_loss:
             return images.new_zeros(())
-        maps = self._fused_conv(images)[0]
-        return self._classified_attributes(maps if self.config.attribute_reading == "location" else self._pooled(maps),
-                                           cells, attributes)
+        return self._classified_attributes(self._fused_conv(images)[0], cells, attributes)
 
-    def _classified_attributes(self, features: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
-        """features: C x M^2 (a bin read at its cell's average) or C x S x S (read at each
-        location of its cell, attribute_reading "location")."""
+    def _classified_attributes(self, maps: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+        """maps: a frame's fused conv channels, C x S x S, each bin read as attribute_reading
+        says: at its cell's average, or at each location of its cell."""
         seen = (cells >= 0) & (attributes >= 0).all(dim=-1)
         if not bool(seen.any()):
-            return features.new_zeros(())
+            return maps.new_zeros(())
         cells, labels = cells[seen], attributes[seen]
-        if features.dim() == 3:  # every location of each bin's cell, one row each
-            side = features.shape[-1]
-            bin_index, location = (location_cells(side, self.config.grid_size, features.device)[None] == cells[:, None]).nonzero(as_tuple=True)
-            rows, labels = features.flatten(1)[:, location].T, labels[bin_index]
+        if self.config.attribute_reading == "location":  # every location of each bin's cell, one row each
+            side = maps.shape[-1]
+            bin_index, location = (location_cells(side, self.config.grid_size, maps.device)[None] == cells[:, None]).nonzero(as_tuple=True)
+            rows, labels = maps.flatten(1)[:, location].T, labels[bin_index]
         else:
-            rows = features[:, cells].T
+            rows = self._pooled(maps)[:, cells].T
         logits = self.attribute_classifier(rows)  # rows x (shapes + patterns)
         shapes, patterns = logits[:, :len(SHAPES)], logits[:, len(SHAPES):]
         loss = (nn.functional.cross_entropy(shapes, labels[:, 0])
