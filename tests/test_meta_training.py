@@ -288,3 +288,26 @@ def _bench_module(name: str):
     finally:
         sys.path.remove(str(bench))
     return module
+
+
+def test_robot_demo_fraction_mixes_robot_demos_into_a_human_trained_method(tiny_train, tmp_path, capsys):
+    from learned.training.train import TrainConfig, batch_domain
+    from perception.errors import UserError
+
+    rng = np.random.default_rng(0)
+    state = rng.bit_generator.state
+    assert batch_domain(TrainConfig.for_method("daml"), rng) == "human"
+    assert rng.bit_generator.state == state  # without the option, the batches a run always drew
+    assert batch_domain(TrainConfig.for_method("daml", robot_demo_fraction=1.0), rng) == "robot"
+    drawn = [batch_domain(TrainConfig.for_method("daml", robot_demo_fraction=0.5), rng) for _ in range(400)]
+    assert 150 < drawn.count("robot") < 250
+    for bad in (-0.1, 1.5):
+        with pytest.raises(UserError, match="robot_demo_fraction"):
+            TrainConfig.for_method("daml", robot_demo_fraction=bad)
+    with pytest.raises(UserError, match="trains on robot demos already"):
+        TrainConfig.for_method("mil", robot_demo_fraction=0.5)
+    _train(tiny_train, tmp_path / "mixed", 2, ["--method", "daml", "--robot-demo-fraction", "0.5"])
+    assert json.loads((tmp_path / "mixed/config.json").read_text())["train"]["robot_demo_fraction"] == 0.5
+    assert train_main(["--data", str(tiny_train), "--out", str(tmp_path / "mil"), "--iterations", "1",
+                       "--method", "mil", "--robot-demo-fraction", "0.5"]) == 2
+    assert "trains on robot demos already" in capsys.readouterr().err

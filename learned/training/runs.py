@@ -30,7 +30,7 @@ from learned.training.checkpoint import (
 )
 from learned.training.pretrain import check_pretrainable, pretrain_matching
 from learned.training.evaluation import SUPPORT_DOMAIN, EvalConfig, spread_pairs, swapped_pairs
-from learned.training.train import (TrainConfig, check_finite, evaluate_pairs, pick_device, selection_score,
+from learned.training.train import (TrainConfig, batch_domain, check_finite, evaluate_pairs, pick_device, selection_score,
                                     summary_writer)
 from perception.errors import UserError
 from perception.file_lock import held_lock, is_locked
@@ -282,6 +282,12 @@ def _train_run(spec: RunSpec, out: Path, resume: bool, device: str | None, data:
         raise UserError(f"{spec.data[0]} is {data.resolution} px, the run expects {model_config.resolution}")
     if not data.has_demo[train_config.support_domain].any():
         raise UserError(f"{spec.method} trains on {train_config.support_domain} demos; the data has none")
+    if train_config.robot_demo_fraction:
+        if streaming:
+            raise UserError("robot_demo_fraction draws each meta-batch's domain from the split in memory: use it "
+                            "with loader_workers 0")
+        if not data.has_demo["robot"].any():
+            raise UserError(f"robot_demo_fraction mixes in robot demos; {spec.data[0]} has none")
     core = resolve_core(train_config.maml_core, device, model_config.resolution, model)
     pretraining = train_config.pretrain_matching_steps if not resume else 0
     check_pretrainable(model, pretraining)
@@ -342,7 +348,7 @@ def _train_run(spec: RunSpec, out: Path, resume: bool, device: str | None, data:
                 batch = to_device(next(batches), device)
                 tasks = mine if whole_batch else slice(None)
             else:
-                batch = sample_meta_batch(data, rng, train_config.batch, domain, device)
+                batch = sample_meta_batch(data, rng, train_config.batch, batch_domain(train_config, rng), device)
                 if train_config.enhance_images:
                     batch = enhance_images(batch, rng, train_config.enhance_fraction, train_config.enhance_kinds)
                 tasks = mine

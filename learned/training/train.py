@@ -47,6 +47,10 @@ class TrainConfig:
     seed: int = option(0, "seed of the model's initialisation and the batches")
     support_domain: str = option("human", "the demos adapted to: human, or robot (MIL, whose inner loss clones "
                                  "their actions); set by the method", cli=False)
+    robot_demo_fraction: float = option(0.0, "the fraction of meta-batches (drawn at random, batch by batch) whose "
+                                        "support demos are robot videos instead of the support domain's, so a "
+                                        "method that adapts from human videos also meets Test Set 3's robot "
+                                        "demos; refused for a method trained on robot demos (MIL)")
     enhance_images: bool = option(False, "the paper's image enhancement on support demos: noise or an RGB "
                                   "transformation at Test Set 2's levels")
     enhance_fraction: float = option(0.8, "the fraction of support demos enhanced, with --enhance-images")
@@ -69,6 +73,11 @@ class TrainConfig:
         # config.json stores the kinds as a list; one check serves the CLI and a loaded run.
         self.enhance_kinds = tuple(self.enhance_kinds)
         check_enhancements(self.enhance_fraction, self.enhance_kinds)
+        if not 0.0 <= self.robot_demo_fraction <= 1.0:
+            raise UserError(f"robot_demo_fraction is a fraction of meta-batches, 0 to 1; got {self.robot_demo_fraction}")
+        if self.robot_demo_fraction and self.support_domain == "robot":
+            raise UserError("robot_demo_fraction mixes robot demos into a method trained on human videos; this "
+                            "method trains on robot demos already")
         if self.pretrain_matching_steps < 0:
             raise UserError(f"pretrain_matching_steps must be at least 0, got {self.pretrain_matching_steps}")
         for name in ("iterations", "batch", "save_every", "validation_pairs", "pretrain_batch"):
@@ -88,6 +97,15 @@ class TrainConfig:
         defaults = cls(support_domain=method_entry(method).model_type.training_domain,
                        inner=InnerLoopConfig(step_size=inner_step_size(method)))
         return dataclasses.replace(defaults, **fields)
+
+
+def batch_domain(config: TrainConfig, rng: np.random.Generator) -> str:
+    """The support domain of the next meta-batch: the config's, or robot for a fraction
+    robot_demo_fraction of the batches. Draws from `rng` only where that fraction is above 0,
+    so a run without it takes the batches it always took."""
+    if config.robot_demo_fraction and rng.random() < config.robot_demo_fraction:
+        return "robot"
+    return config.support_domain
 
 
 class TrainingDiverged(RuntimeError):
