@@ -78,6 +78,11 @@ def test_swapped_demo_scores_and_schema_2_floors_join_the_tables(tmp_path):
     assert "| daml | - | - | F | 50.0% (1 seed) | 20.0% (1 seed) | +30.0 |" in table
     random_bin = next(f for f in FLOORS[(64, 2)] if f["name"] == "random bin")
     assert f"| random bin (nothing learned) | - | - | - | {random_bin['values']['test1']:.1f}% |" in table
+    # A row trained with robot demos mixed in says so in its name; the others keep theirs.
+    from learned.reporting.meta_tables import row_options
+    row = {"method": record["method"], "model": record["model"], "train": record["train"]}
+    assert "robot_demo_fraction" not in row_options(row)
+    assert row_options({**row, "train": {**record["train"], "robot_demo_fraction": 0.5}})["robot_demo_fraction"] == 0.5
 
 
 def test_the_schema_2_tables_regenerate_from_their_record():

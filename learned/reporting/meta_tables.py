@@ -32,7 +32,8 @@ TABLES = (("test1", "Table I: test1 (human demos)"), ("test2", "Table II: test2 
 RECORD_VERSION = 1
 # The training config fields a record keeps (the rest: checkpoint cadence, the seed, which is
 # the record's own field).
-TRAIN_FIELDS = ("iterations", "batch", "outer_lr", "support_domain", "enhance_images", "validation_pairs", "inner")
+TRAIN_FIELDS = ("iterations", "batch", "outer_lr", "support_domain", "robot_demo_fraction", "enhance_images",
+                "validation_pairs", "inner")
 # tqdm's closing line of a training run, e.g. "1000/1000 [12:34<00:00, 1.3it/s]".
 _PROGRESS = re.compile(r"(\d+)/\1 \[(?:(\d+):)?(\d+):(\d+)<")
 
@@ -164,11 +165,15 @@ def cell(rates: list[float] | None) -> str:
 
 def row_options(row: dict) -> dict:
     """The row's config fields that differ from its method's defaults, besides n and d (their
-    own columns) and the table config's size (the same for every run)."""
+    own columns) and the table config's size (the same for every run); with them the training's
+    robot_demo_fraction where it is above 0."""
     entry = method_entry(row["method"])
     default = dataclasses.asdict(entry.config_type(method=row["method"]))
     shown = set(default) - {"num_heads", "decay", "channels", "resolution", "method"}
-    return {field: row["model"][field] for field in sorted(shown) if field in row["model"] and row["model"][field] != default[field]}
+    options = {field: row["model"][field] for field in sorted(shown) if field in row["model"] and row["model"][field] != default[field]}
+    if row["train"].get("robot_demo_fraction"):  # a training switch that changes what the row learned from
+        options["robot_demo_fraction"] = row["train"]["robot_demo_fraction"]
+    return options
 
 
 def table_markdown(rows: dict[str, dict], source: Path, command: str | None = None) -> str:
