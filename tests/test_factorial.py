@@ -447,3 +447,42 @@ def test_the_factorial_names_the_stem_and_arrival_switches():
     assert switches_of({"attribute_supervision": 3.0, "attribute_reading": "cell"}) == ["attribute supervision 3 (auxiliary)"]
     assert switches_of({"appearance_matching": 1.0, "matching_reads_hue": True}) == [
         "appearance matching 1 with the hue histograms (auxiliary)"]
+
+
+def test_attribute_reading_at_the_centre_reads_f_k_at_each_bin_s_centre_pixel():
+    from learned.methods.mlma_daml import read_at_pixels
+    torch.manual_seed(0)
+    # Bilinear reading: at a location's own centre it is that location; halfway, the mean.
+    maps = torch.randn(4, 16, 16)
+    stride = 4  # 64 px image, F_k 16 x 16
+    centre = torch.tensor([[3 * stride + 1.5, 5 * stride + 1.5], [7 * stride + 3.5, 2 * stride + 1.5]])  # (u, v)
+    rows = read_at_pixels(maps, centre, 64)
+    torch.testing.assert_close(rows[0], maps[:, 5, 3])
+    torch.testing.assert_close(rows[1], (maps[:, 2, 7] + maps[:, 2, 8]) / 2)
+    options = dict(channels=8, colour_corrected_demos=False, attribute_supervision=1.0, attribute_reading="centre")
+    model = build_model("mlma-daml++", resolution=64, **options)
+    batch = _batch(tasks=1)
+    bins = batch.bins.task(0)
+    query = torch.nn.functional.interpolate(batch.query[:1], size=64)
+    pixels = bins.query_pixels * 2 + 0.5  # the 32 px batch's centres at 64 px
+    maps = model._fused_conv(query)[0]
+    seen = (bins.query_cells >= 0) & (bins.query_attributes >= 0).all(-1)
+    logits = model.attribute_classifier(read_at_pixels(maps, pixels[seen], 64))
+    labels = bins.query_attributes[seen]
+    expected = (torch.nn.functional.cross_entropy(logits[:, :5], labels[:, 0])
+                + torch.nn.functional.cross_entropy(logits[:, 5:], labels[:, 1]))
+    torch.testing.assert_close(model.attribute_loss(query, bins.query_cells, bins.query_attributes, pixels), expected)
+    # A reading needs the centres; it falls with training; it needs attribute supervision.
+    with pytest.raises(ValueError, match="centre pixels"):
+        model.attribute_loss(query, bins.query_cells, bins.query_attributes)
+    optimiser = torch.optim.Adam(model.parameters(), 1e-2)
+    losses = []
+    for _ in range(15):
+        optimiser.zero_grad()
+        loss = model.attribute_loss(query, bins.query_cells, bins.query_attributes, pixels)
+        losses.append(loss.item())
+        loss.backward()
+        optimiser.step()
+    assert losses[-1] < losses[0], losses
+    with pytest.raises(UserError, match="attribute_supervision is off"):
+        build_model("mlma-daml++", resolution=64, attribute_reading="centre")

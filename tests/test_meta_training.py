@@ -237,6 +237,13 @@ def test_a_split_s_bins_are_labelled_for_attribute_supervision_and_pretraining_r
     # The target bin's cell, taken at half the bin's height, is the query's target cell in most scenes.
     agree = [data.cell_index[i] in data.bin_cells["query"][i] for i in range(len(data.queries))]
     assert np.mean(agree) >= 0.5, agree
+    # Each bin's centre pixel lies in its cell (attribute_reading "centre" reads it there).
+    from perception.grid import cell_of_pixel
+    for kind in ("query", "human"):
+        for i, j in zip(*np.nonzero(data.bin_cells[kind] >= 0)):
+            row, column = cell_of_pixel(data.bin_pixels[kind][i, j], data.resolution, data.resolution, data.grid_size)
+            assert row * data.grid_size + column == data.bin_cells[kind][i, j]
+        assert (data.bin_pixels[kind][data.bin_cells[kind] < 0] == -1).all()
     _train(tiny_train, tmp_path / "run", 2, ["--model-option", "attribute_supervision=1.0",
                                              "--pretrain-matching-steps", "2", "--pretrain-batch", "2"])
     config = json.loads((tmp_path / "run/config.json").read_text())

@@ -44,6 +44,9 @@ class TaskData:
     # -1 out of view or past a scene's bins; and its shape and pattern indices, E x N x 2.
     bin_cells: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     bin_attributes: np.ndarray | None = None
+    # Each bin's centre (at half its height) as a pixel (u, v) of the same frame kinds, E x N x 2;
+    # -1 wherever its cell is -1.
+    bin_pixels: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
     @staticmethod
     def load(path) -> TaskData:
@@ -64,6 +67,7 @@ class TaskData:
                     if key in e:
                         frames[i] = e[key]
                 demos[domain] = frames
+        cells, pixels = _bin_positions(episodes, resolution, grid)
         return TaskData(
             split=split, resolution=resolution, grid_size=grid, demos=demos, has_demo=has_demo, demo_cell=demo_cell,
             queries=np.stack([e["query_frame"] for e in episodes]),
@@ -74,8 +78,9 @@ class TaskData:
             robot_K=np.stack([e["robot_camera_K"] for e in episodes]),
             robot_X_WC=np.stack([e["robot_camera_X_WC"] for e in episodes]),
             pairs=pairs,
-            bin_cells=_bin_cells(episodes, resolution, grid),
+            bin_cells=cells,
             bin_attributes=_bin_attributes(episodes),
+            bin_pixels=pixels,
         )
 
     @staticmethod
@@ -112,6 +117,7 @@ class TaskData:
             pairs=[(s + o, q + o) for p, o in zip(parts, offsets) for s, q in p.pairs],
             bin_cells={kind: _padded([p.bin_cells[kind] for p in parts]) for kind in first.bin_cells},
             bin_attributes=_padded([p.bin_attributes for p in parts]),
+            bin_pixels={kind: _padded([p.bin_pixels[kind] for p in parts]) for kind in first.bin_pixels},
         )
 
     def scenes_by_task(self, domain: str) -> dict[int, np.ndarray]:
@@ -134,12 +140,14 @@ def _demo_cell(episode: dict, domain: str, resolution: int, grid_size: int) -> i
         return -1
 
 
-def _bin_cells(episodes: list[dict], resolution: int, grid_size: int) -> dict[str, np.ndarray]:
-    """Each bin's grid cell, its centre taken at half its height, in each camera's frame."""
+def _bin_positions(episodes: list[dict], resolution: int, grid_size: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Each bin's grid cell and centre pixel, its centre taken at half its height, in each
+    camera's frame: E x N cells (-1 out of view) and E x N x 2 pixels (-1 where the cell is)."""
     count = max(len(e["bins_pose"]) for e in episodes)
-    cells = {}
+    cells, pixels = {}, {}
     for camera in ("robot", "human"):
         table = np.full((len(episodes), count), -1, np.int64)
+        uv = np.full((len(episodes), count, 2), -1.0)
         for i, e in enumerate(episodes):
             if f"{camera}_camera_K" not in e:
                 continue
@@ -148,15 +156,17 @@ def _bin_cells(episodes: list[dict], resolution: int, grid_size: int) -> dict[st
                 try:
                     centre = np.array([pose[0], pose[1], size[2] / 2])
                     table[i, b] = cell_index(world_to_cell(centre, calibration, grid_size), grid_size)
+                    uv[i, b] = calibration.world_to_pixel(centre)
                 except ValueError:  # out of this camera's view
                     pass
-        cells[camera] = table
-    # The query is the robot camera's frame; a demo's cells only where the episode has that demo.
-    cells["query"] = cells["robot"].copy()
+        cells[camera], pixels[camera] = table, uv
+    # The query is the robot camera's frame; a demo's bins only where the episode has that demo.
+    cells["query"], pixels["query"] = cells["robot"].copy(), pixels["robot"].copy()
     for domain in ("robot", "human"):
         has_demo = np.array([f"{domain}_frames" in e for e in episodes])
         cells[domain][~has_demo] = -1
-    return cells
+        pixels[domain][~has_demo] = -1.0
+    return cells, pixels
 
 
 def _bin_attributes(episodes: list[dict]) -> np.ndarray:
@@ -210,7 +220,11 @@ def random_meta_batch(tasks: int, resolution: int, seed: int = 0, query_demo: bo
             table[:, -1] = -1
         attributes = [torch.stack([torch.randint(0, len(SHAPES), (tasks, 8), generator=g),
                                    torch.randint(0, len(PATTERNS), (tasks, 8), generator=g)], dim=-1) for _ in range(2)]
-        batch.bins = BinLabels(cells[0], attributes[0], cells[1], attributes[1])
+        # Their centres at their cells' centres (no draw, so the batch is the one it always was).
+        side = resolution / 8
+        pixels = [torch.where((table >= 0)[..., None], torch.stack([table % 8, table // 8], dim=-1) * side + side / 2 - 0.5,
+                              torch.tensor(-1.0)).float() for table in cells]
+        batch.bins = BinLabels(cells[0], attributes[0], cells[1], attributes[1], pixels[0], pixels[1])
     else:
         batch.support_labels = SupportLabels(torch.full((tasks, 3), float("nan")), torch.full((tasks,), -1))
     if query_demo:
@@ -322,7 +336,11 @@ def _bin_labels(data: TaskData, support_ids: list[int], query_ids: list[int], do
     def tensor(array):
         return torch.tensor(array, dtype=torch.long, device=device)
 
+    def pixels(kind, ids):
+        return torch.tensor(data.bin_pixels[kind][ids], dtype=torch.float32, device=device) if data.bin_pixels else None
+
     return BinLabels(query_cells=tensor(data.bin_cells["query"][query_ids]),
                      query_attributes=tensor(data.bin_attributes[query_ids]),
                      support_cells=tensor(data.bin_cells[domain][support_ids]),
-                     support_attributes=tensor(data.bin_attributes[support_ids]))
+                     support_attributes=tensor(data.bin_attributes[support_ids]),
+                     query_pixels=pixels("query", query_ids), support_pixels=pixels(domain, support_ids))

@@ -46,16 +46,22 @@ class BinLabels:
     """Training supervision on the bins of a task's two scenes, one row per task: each bin's
     grid cell in the query frame and in the support demo's frames (-1 where it is out of view,
     or where a scene has fewer bins), and its shape and floor pattern as indices into
-    perception.bin_attributes' SHAPES and PATTERNS (-1 unknown)."""
+    perception.bin_attributes' SHAPES and PATTERNS (-1 unknown); and, where known, each bin's
+    centre pixel (u, v) in the same frames."""
 
     query_cells: torch.Tensor  # B x N, long
     query_attributes: torch.Tensor  # B x N x 2, long: shape, pattern
     support_cells: torch.Tensor  # B x N, long
     support_attributes: torch.Tensor  # B x N x 2, long
+    query_pixels: torch.Tensor | None = None  # B x N x 2, float (-1 where the cell is -1)
+    support_pixels: torch.Tensor | None = None
 
     def task(self, index: int) -> BinLabels:
+        def row(pixels):
+            return None if pixels is None else pixels[index]
+
         return BinLabels(self.query_cells[index], self.query_attributes[index], self.support_cells[index],
-                         self.support_attributes[index])
+                         self.support_attributes[index], row(self.query_pixels), row(self.support_pixels))
 
 
 @dataclasses.dataclass
@@ -180,9 +186,10 @@ class MetaModel(nn.Module):
     def has_pair_loss(self) -> bool:
         return False
 
-    def attribute_loss(self, images: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+    def attribute_loss(self, images: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor,
+                       pixels: torch.Tensor | None = None) -> torch.Tensor:
         """An auxiliary loss on what the network holds at each bin's cell of `images` (1 x 3 x
-        R x R; cells N, attributes N x 2 of BinLabels), with theta; zero here."""
+        R x R; cells N, attributes N x 2, pixels N x 2 of BinLabels), with theta; zero here."""
         return images.new_zeros(())
 
     @property
@@ -196,8 +203,8 @@ class MetaModel(nn.Module):
         loss = self.pair_loss(query, demo, support, query_cell)
         if self.has_attribute_loss and bins is not None:
             first = self.read_demo(demo)[:1]
-            loss = (loss + self.attribute_loss(query, bins.query_cells, bins.query_attributes)
-                    + self.attribute_loss(first, bins.support_cells, bins.support_attributes))
+            loss = (loss + self.attribute_loss(query, bins.query_cells, bins.query_attributes, bins.query_pixels)
+                    + self.attribute_loss(first, bins.support_cells, bins.support_attributes, bins.support_pixels))
         return loss
 
     def predict(self, query: torch.Tensor, demo: torch.Tensor | None) -> dict[str, torch.Tensor]:

@@ -67,7 +67,7 @@ MLMA_METHODS = ("mlma-daml", "mlma-daml-dagger", "mlma-daml++", "mlma-daml++c")
 FEATURE_STRIDE = 4  # F_k is R / 4 x R / 4: the trunk's two stride-2 convolutions
 MATCHING_TEMPERATURE = 0.1  # appearance_matching's cosine similarities are divided by it
 STEMS = ("strided", "full")  # MlmaConfig.stem
-ATTRIBUTE_READINGS = ("cell", "location")  # MlmaConfig.attribute_reading
+ATTRIBUTE_READINGS = ("cell", "location", "centre")  # MlmaConfig.attribute_reading
 
 
 @dataclasses.dataclass
@@ -152,7 +152,9 @@ class MlmaConfig(MethodConfig):
     # rather than only their average over the cell, wherever in the cell the bin's centre
     # falls. The classifier is the same linear layer, so a "location" run's readout (the
     # average over the cell) reads as a "cell" run's does. It needs grid cells of whole
-    # locations: the grid side divides F_k's side R/4.
+    # locations: the grid side divides F_k's side R/4. "centre": F_k read at the bin's centre
+    # pixel itself (bilinear between locations), so the label always meets the same point of
+    # a bin's footprint wherever the grid cuts it.
     attribute_reading: str = "cell"
     # The trunk's first layers (STEMS): "strided", two stride-2 3 x 3 convolutions, each head
     # seeing the image at a quarter of its side from the first layer on; "full", two 3 x 3
@@ -199,10 +201,10 @@ class MlmaConfig(MethodConfig):
             raise UserError(f"appearance_matching is a loss weight, at least 0; got {self.appearance_matching}")
         if self.attribute_reading not in ATTRIBUTE_READINGS:
             raise UserError(f"unknown attribute_reading '{self.attribute_reading}'; known: {', '.join(ATTRIBUTE_READINGS)}")
+        if self.attribute_reading != "cell" and not self.attribute_supervision:
+            raise UserError(f"attribute_reading '{self.attribute_reading}' says where attribute supervision reads a "
+                            "bin; attribute_supervision is off")
         if self.attribute_reading == "location":
-            if not self.attribute_supervision:
-                raise UserError("attribute_reading 'location' says where attribute supervision reads a bin; "
-                                "attribute_supervision is off")
             if (self.resolution // FEATURE_STRIDE) % self.grid_size:
                 raise UserError(f"attribute_reading 'location' needs grid cells of whole F_k locations: grid_size "
                                 f"{self.grid_size} does not divide F_k's side {self.resolution // FEATURE_STRIDE}")
@@ -220,6 +222,15 @@ def location_cells(side: int, grid_size: int, device=None) -> torch.Tensor:
     cells an exact partition of the map whether or not M divides its side."""
     rows = torch.arange(side, device=device) * grid_size // side
     return (rows[:, None] * grid_size + rows[None, :]).flatten()
+
+
+def read_at_pixels(maps: torch.Tensor, pixels: torch.Tensor, resolution: int) -> torch.Tensor:
+    """maps C x S x S covering an R x R image, read bilinearly at image pixels (N x 2, u
+    column and v row, pixel centres at integers): N x C."""
+    grid = (pixels + 0.5) / resolution * 2.0 - 1.0  # grid_sample's [-1, 1] spans the image's edges
+    sampled = nn.functional.grid_sample(maps[None], grid[None, None].to(maps.dtype), mode="bilinear",
+                                        padding_mode="border", align_corners=False)
+    return sampled[0, :, 0].T
 
 
 def grid_cell_sums(values: torch.Tensor, side: int, grid_size: int) -> torch.Tensor:
@@ -407,8 +418,9 @@ class MlmaDaml(MetaModel):
             hues = self._cell_hues(read[:1], query) if self.config.matching_reads_hue else None
             loss = loss + self._matching_loss(demo_cells, query_cells, support, query_cell, hues)
         if attributes:
-            loss = (loss + self._classified_attributes(query_maps, bins.query_cells, bins.query_attributes)
-                    + self._classified_attributes(demo_maps, bins.support_cells, bins.support_attributes))
+            loss = (loss + self._classified_attributes(query_maps, bins.query_cells, bins.query_attributes, bins.query_pixels)
+                    + self._classified_attributes(demo_maps, bins.support_cells, bins.support_attributes,
+                                                  bins.support_pixels))
         return loss
 
     def _first_frame(self, demo: torch.Tensor) -> torch.Tensor:
@@ -459,21 +471,28 @@ class MlmaDaml(MetaModel):
     def has_attribute_loss(self) -> bool:
         return self.config.attribute_supervision > 0.0
 
-    def attribute_loss(self, images: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+    def attribute_loss(self, images: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor,
+                       pixels: torch.Tensor | None = None) -> torch.Tensor:
         """attribute_supervision: can a linear layer tell each bin's shape and pattern from F_k's
-        fused conv channels at the bin's cell of `images` (1 x 3 x R x R)?"""
+        fused conv channels at the bin's cell of `images` (1 x 3 x R x R)? `pixels` (N x 2, the
+        bins' centres): where attribute_reading "centre" reads them."""
         if not self.has_attribute_loss:
             return images.new_zeros(())
-        return self._classified_attributes(self._fused_conv(images)[0], cells, attributes)
+        return self._classified_attributes(self._fused_conv(images)[0], cells, attributes, pixels)
 
-    def _classified_attributes(self, maps: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor) -> torch.Tensor:
+    def _classified_attributes(self, maps: torch.Tensor, cells: torch.Tensor, attributes: torch.Tensor,
+                               pixels: torch.Tensor | None = None) -> torch.Tensor:
         """maps: a frame's fused conv channels, C x S x S, each bin read as attribute_reading
-        says: at its cell's average, or at each location of its cell."""
+        says: at its cell's average, at each location of its cell, or at its centre pixel."""
         seen = (cells >= 0) & (attributes >= 0).all(dim=-1)
         if not bool(seen.any()):
             return maps.new_zeros(())
         cells, labels = cells[seen], attributes[seen]
-        if self.config.attribute_reading == "location":  # every location of each bin's cell, one row each
+        if self.config.attribute_reading == "centre":
+            if pixels is None:
+                raise ValueError("attribute_reading 'centre' needs the bins' centre pixels (BinLabels' pixels)")
+            rows = read_at_pixels(maps, pixels[seen], self.config.resolution)
+        elif self.config.attribute_reading == "location":  # every location of each bin's cell, one row each
             side = maps.shape[-1]
             bin_index, location = (location_cells(side, self.config.grid_size, maps.device)[None] == cells[:, None]).nonzero(as_tuple=True)
             rows, labels = maps.flatten(1)[:, location].T, labels[bin_index]
