@@ -17,7 +17,8 @@ evaluation pair of a split it reports
 - with `attribute_supervision` on, the accuracy of the run's attribute layer on the shape and
   the floor pattern of every bin in view in the query frames (four values of each in train
   and test1; chance 1/4), read at each cell's average (a run trained with attribute_reading
-  "location" too).
+  "location" too), and read at each bin's centre pixel (shape_at_centre, pattern_at_centre:
+  where a run trained with attribute_reading "centre" reads them).
 Matching reads theta alone: it says whether the features the head compares hold the outline
 and the floor; the later measures follow the demo's reading step by step to the head's choice.
 Prints a results document (docs/results_schema.md).
@@ -41,7 +42,7 @@ from torch.func import functional_call
 
 from learned.config import HelpFormatter
 from learned.data.task_data import TaskData, to_images
-from learned.methods.mlma_daml import MlmaDaml, grid_cell_sums
+from learned.methods.mlma_daml import MlmaDaml, grid_cell_sums, read_at_pixels
 from learned.training.maml import InnerLoopConfig
 from learned.training.train import adapt_to_demo
 from perception.errors import UserError
@@ -53,7 +54,7 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
     model.eval()
     counts = dict.fromkeys(("matching", "hue_matching", "arrival", "attended_matching", "adapted_matching",
                             "head_on_bins"), 0)
-    shapes = patterns = bins_read = pairs_read = 0
+    shapes = patterns = centre_shapes = centre_patterns = bins_read = pairs_read = 0
     classifier = getattr(model, "attribute_classifier", None)
     c, m = model.config.channels, model.config.grid_size
     for support, query in data.pairs:
@@ -98,6 +99,10 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
             truth_attributes = data.bin_attributes[query][seen]
             shapes += int((logits[:, :len(SHAPES)].argmax(1).numpy() == truth_attributes[:, 0]).sum())
             patterns += int((logits[:, len(SHAPES):].argmax(1).numpy() == truth_attributes[:, 1]).sum())
+            pixels = torch.as_tensor(data.bin_pixels["query"][query][seen], dtype=torch.float32)
+            logits = classifier(read_at_pixels(model._fused_conv(query_image)[0], pixels, model.config.resolution))
+            centre_shapes += int((logits[:, :len(SHAPES)].argmax(1).numpy() == truth_attributes[:, 0]).sum())
+            centre_patterns += int((logits[:, len(SHAPES):].argmax(1).numpy() == truth_attributes[:, 1]).sum())
             bins_read += int(seen.sum())
     result = {"pairs": pairs_read, **{f"{name}_accuracy": count / max(pairs_read, 1) for name, count in counts.items()}}
     if not model.config.use_cl:
@@ -105,7 +110,9 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
     if not model.config.hue_bins:
         result["hue_matching_accuracy"] = None
     if classifier is not None:
-        result |= {"bins": bins_read, "shape_accuracy": shapes / bins_read, "pattern_accuracy": patterns / bins_read}
+        result |= {"bins": bins_read, "shape_accuracy": shapes / bins_read, "pattern_accuracy": patterns / bins_read,
+                   "shape_at_centre_accuracy": centre_shapes / bins_read,
+                   "pattern_at_centre_accuracy": centre_patterns / bins_read}
     return result
 
 

@@ -264,7 +264,7 @@ def test_the_attribute_readout_follows_a_run_s_reading_of_the_demo(tiny_train, t
     (record,) = json.loads(out.read_text())["records"]
     assert record["pairs"] > 0 and record["attribute_supervision"] == 1.0
     for name in ("matching", "hue_matching", "arrival", "attended_matching", "adapted_matching", "head_on_bins", "shape",
-                 "pattern"):
+                 "pattern", "shape_at_centre", "pattern_at_centre"):
         assert 0.0 <= record[f"{name}_accuracy"] <= 1.0, name
     assert readout.main(["--checkpoint", str(tmp_path / "missing"), "--data", str(tiny_train)]) == 2
     assert "attribute_readout:" in capsys.readouterr().err
