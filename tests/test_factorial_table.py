@@ -116,6 +116,9 @@ def test_a_run_at_another_outer_learning_rate_is_its_own_cell():
     assert training_switches(base) == [] and training_switches({k: v for k, v in base.items() if k != "outer_lr"}) == []
     assert training_switches(faster) == ["outer learning rate 0.003"]
     assert cell_of(base) != cell_of(faster)
+    # So is a run that mixed robot demos into its meta-batches.
+    mixed = {**base, "robot_demo_fraction": 0.5}
+    assert training_switches(mixed) == ["robot demos in 50% of meta-batches"] and cell_of(base) != cell_of(mixed)
 
 
 def test_the_diagnostics_count_the_f_heads_live_units_and_see_a_dead_head(tmp_path):

@@ -92,6 +92,7 @@ def run_record(run: Path, own: dict, swapped: dict, label: str | None = None, he
         "own": own_bits, "swapped": swapped_bits, "run": str(run),
     } | ({"pretrain_matching_steps": train["pretrain_matching_steps"], "pretrain_batch": train.get("pretrain_batch")}
          if train.get("pretrain_matching_steps") else {}) \
+      | ({"robot_demo_fraction": train["robot_demo_fraction"]} if train.get("robot_demo_fraction") else {}) \
       | ({"heldout": _scored(heldout, head)} if heldout else {}) | ({"final": _scored(final, head)} if final else {})
 
 
@@ -302,6 +303,8 @@ def training_switches(record: dict) -> list[str]:
                   if any(switch.startswith(name) for switch in record.get("switches", []))]
         switches.append(f"pretrained on {' and '.join(losses or ['appearance matching'])} "
                         f"({record['pretrain_matching_steps']} steps{batch})")
+    if record.get("robot_demo_fraction"):
+        switches.append(f"robot demos in {100 * record['robot_demo_fraction']:g}% of meta-batches")
     return switches
 
 
