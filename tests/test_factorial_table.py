@@ -101,9 +101,15 @@ def test_the_final_table_counts_the_seeds_that_read_the_demo():
     table = final_markdown([seed(0, "1111100000", "1000000000"), seed(1, "1110000000", "1100000000"),
                             seed(2, "1111000000", "0000000000")], floors)
     # seed 0: 50 vs floor 20 and gap 40; seed 1: 30 (10 over the floor); seed 2: 40 vs 20, gap 40.
-    assert "| tar-mil, CL, RGB, step 0.005, 1500 iterations | test1 (10 pairs) | 0 | 50.0 [24-76] | 10.0 | +40.0 | random 20.0 | 3 / 0, p = 0.25 | yes |" in table
-    assert "| 1 | 30.0" in table and table.count("| no |") == 1
+    assert "| tar-mil, CL, RGB, step 0.005, 1500 iterations | test1 (10 pairs) | 0 (cell_s0) | 50.0 [24-76] | 10.0 | +40.0 | random 20.0 | 3 / 0, p = 0.25 | yes |" in table
+    assert "| 1 (cell_s1) | 30.0" in table and table.count("| no |") == 1
     assert "- tar-mil, CL, RGB, step 0.005, 1500 iterations: 2 of 3 seeds read the demo." in table
+    # The same cell scored on a second test split counts its seeds there apart.
+    robot = {**seed(3, "1111100000", "0000000000"), "label": "cell_s3_robot"}
+    robot["final"] = {**robot["final"], "data": "t3.h5", "split": "test3"}
+    both = final_markdown([seed(0, "1111100000", "1000000000"), robot], floors)
+    assert "- tar-mil, CL, RGB, step 0.005, 1500 iterations on test1: 1 of 1 seeds read the demo." in both
+    assert "- tar-mil, CL, RGB, step 0.005, 1500 iterations on test3: 0 of 1 seeds read the demo." in both
     assert final_markdown([], floors) == "No run has a final score yet."
 
 

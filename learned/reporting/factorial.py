@@ -330,7 +330,7 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
     finals = {r["final"]["data"] for r in scored}
     with_readers = any(_best_reader(floors, data) and _best_reader(floors, data).get("own_bits") for data in finals)
     with_attributes = any(r["final"].get("attributes") for r in scored)
-    header = ["cell", "split", "seed", "own", "swapped", "gap", "best demo-free floor", "vs floor"]
+    header = ["cell", "split", "seed (run)", "own", "swapped", "gap", "best demo-free floor", "vs floor"]
     header += ["vs best nothing-learned reader"] if with_readers else []
     header += ["chosen bin shares colour / shape / pattern"] if with_attributes else []
     lines = [f"Final scoring on the test splits (seed 0 files), after each config was frozen. A seed reads the demo "
@@ -344,11 +344,16 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
                 "whose nearest bin has the target's colour / shape / pattern (about 50% for an attribute the row "
                 "does not read: each scene holds two values of each)" if with_attributes else "") + ".", "",
              "| " + " | ".join(header + ["reads the demo"]) + " |", "|" + "---|" * (len(header) + 1)]
+    # A cell scored on two test splits (human demos on test1, robot demos on test3) counts its
+    # seeds on each split apart.
     cells: dict[tuple, list[dict]] = {}
     for r in scored:
-        cells.setdefault(cell_of(r), []).append(r)
+        cells.setdefault((cell_of(r), r["final"]["split"]), []).append(r)
+    splits_of: dict[tuple, set] = {}
+    for cell, split in cells:
+        splits_of.setdefault(cell, set()).add(split)
     summary = []
-    for cell, runs in cells.items():
+    for (cell, split), runs in cells.items():
         passed = 0
         for r in sorted(runs, key=lambda r: r["seed"]):
             final = r["final"]
@@ -369,11 +374,12 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
                 extra.append(_versus_reader(final, floors))
             if with_attributes:
                 extra.append(_attributes_cell(final.get("attributes")))
-            lines.append(f"| {_cell_name(r)} | {final['split']} ({len(final['own'])} pairs) | {r['seed']} | "
+            lines.append(f"| {_cell_name(r)} | {final['split']} ({len(final['own'])} pairs) | {r['seed']} ({r['label']}) | "
                          f"{own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | {swapped:.1f} | {own - swapped:+.1f} | "
                          f"{shown_floor} | {versus} | " + "".join(f"{cell} | " for cell in extra)
                          + f"{'yes' if reads else 'no'} |")
-        summary.append(f"- {_cell_name(runs[0])}: {passed} of {len(runs)} seeds read the demo.")
+        on = f" on {split}" if len(splits_of[cell]) > 1 else ""
+        summary.append(f"- {_cell_name(runs[0])}{on}: {passed} of {len(runs)} seeds read the demo.")
     return "\n".join(lines + [""] + summary)
 
 
