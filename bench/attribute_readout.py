@@ -66,7 +66,8 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
         demo_frames = to_images(data.demos["human"][support], "cpu")
         query_image = to_images(data.queries[query][None], "cpu")
         read = model._read(demo_frames)
-        demo_cells, query_cells = model._cell_features(read[:1], query_image)
+        demo_maps, query_maps = model._fused_conv(read[:1], query_image)
+        demo_cells, query_cells = model._pooled(demo_maps), model._pooled(query_maps)
         candidates = nn.functional.normalize(query_cells[:, cells[seen]], dim=0)
         truth = int(data.cell_index[query])
 
@@ -100,7 +101,7 @@ def readout(model: MlmaDaml, data: TaskData, inner: InnerLoopConfig) -> dict:
             shapes += int((logits[:, :len(SHAPES)].argmax(1).numpy() == truth_attributes[:, 0]).sum())
             patterns += int((logits[:, len(SHAPES):].argmax(1).numpy() == truth_attributes[:, 1]).sum())
             pixels = torch.as_tensor(data.bin_pixels["query"][query][seen], dtype=torch.float32)
-            logits = classifier(read_at_pixels(model._fused_conv(query_image)[0], pixels, model.config.resolution))
+            logits = classifier(read_at_pixels(query_maps, pixels, model.config.resolution))
             centre_shapes += int((logits[:, :len(SHAPES)].argmax(1).numpy() == truth_attributes[:, 0]).sum())
             centre_patterns += int((logits[:, len(SHAPES):].argmax(1).numpy() == truth_attributes[:, 1]).sum())
             bins_read += int(seen.sum())

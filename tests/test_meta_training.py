@@ -297,7 +297,7 @@ def _bench_module(name: str):
     return module
 
 
-def test_robot_demo_fraction_mixes_robot_demos_into_a_human_trained_method(tiny_train, tmp_path, capsys):
+def test_robot_demo_fraction_mixes_robot_demos_into_a_human_trained_method(tiny_train, tmp_path, capsys, monkeypatch):
     from learned.training.train import TrainConfig, batch_domain
     from perception.errors import UserError
 
@@ -311,10 +311,30 @@ def test_robot_demo_fraction_mixes_robot_demos_into_a_human_trained_method(tiny_
     for bad in (-0.1, 1.5):
         with pytest.raises(UserError, match="robot_demo_fraction"):
             TrainConfig.for_method("daml", robot_demo_fraction=bad)
-    with pytest.raises(UserError, match="trains on robot demos already"):
+    with pytest.raises(UserError, match="support_domain is robot already"):
         TrainConfig.for_method("mil", robot_demo_fraction=0.5)
-    _train(tiny_train, tmp_path / "mixed", 2, ["--method", "daml", "--robot-demo-fraction", "0.5"])
+    # A run draws robot batches among its human ones.
+    import learned.training.runs as runs
+    drawn_domains = []
+
+    def recording(data, rng, batch, domain, device):
+        drawn_domains.append(domain)
+        return sample_meta_batch(data, rng, batch, domain, device)
+
+    sample_meta_batch = runs.sample_meta_batch
+    monkeypatch.setattr(runs, "sample_meta_batch", recording)
+    _train(tiny_train, tmp_path / "mixed", 6, ["--method", "daml", "--robot-demo-fraction", "0.5"])
+    assert set(drawn_domains) == {"human", "robot"}, drawn_domains
     assert json.loads((tmp_path / "mixed/config.json").read_text())["train"]["robot_demo_fraction"] == 0.5
     assert train_main(["--data", str(tiny_train), "--out", str(tmp_path / "mil"), "--iterations", "1",
                        "--method", "mil", "--robot-demo-fraction", "0.5"]) == 2
-    assert "trains on robot demos already" in capsys.readouterr().err
+    assert "already" in capsys.readouterr().err
+    # A config file that sets MIL's support domain to human is refused too, as is streaming.
+    config = tmp_path / "mil.yaml"
+    config.write_text("method: mil\ntrain:\n  support_domain: human\n  robot_demo_fraction: 0.5\n")
+    assert train_main(["--config", str(config), "--data", str(tiny_train), "--out", str(tmp_path / "mil2"),
+                       "--iterations", "1"]) == 2
+    assert "mil trains on robot demos" in capsys.readouterr().err
+    assert train_main(["--data", str(tiny_train), "--out", str(tmp_path / "streamed"), "--iterations", "1",
+                       "--method", "daml", "--robot-demo-fraction", "0.5", "--loader-workers", "1"]) == 2
+    assert "loader_workers 0" in capsys.readouterr().err

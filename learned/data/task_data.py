@@ -19,7 +19,7 @@ from perception.corruption_levels import (
     SALT_AND_PEPPER_FRACTION,
     UNIFORM_HALF_WIDTH,
 )
-from perception.grid import cell_index, world_to_cell
+from perception.grid import cell_index, cell_of_pixel, world_to_cell
 from perception.errors import UserError
 from perception.bin_attributes import PATTERNS, SHAPES
 
@@ -153,10 +153,10 @@ def _bin_positions(episodes: list[dict], resolution: int, grid_size: int) -> tup
                 continue
             calibration = CameraCalibration(e[f"{camera}_camera_K"], e[f"{camera}_camera_X_WC"], resolution, resolution)
             for b, (pose, size) in enumerate(zip(e["bins_pose"], e["bins_size"])):
+                pixel = calibration.world_to_pixel(np.array([pose[0], pose[1], size[2] / 2]))
                 try:
-                    centre = np.array([pose[0], pose[1], size[2] / 2])
-                    table[i, b] = cell_index(world_to_cell(centre, calibration, grid_size), grid_size)
-                    uv[i, b] = calibration.world_to_pixel(centre)
+                    table[i, b] = cell_index(cell_of_pixel(pixel, resolution, resolution, grid_size), grid_size)
+                    uv[i, b] = pixel
                 except ValueError:  # out of this camera's view
                     pass
         cells[camera], pixels[camera] = table, uv

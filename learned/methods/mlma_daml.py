@@ -226,7 +226,9 @@ def location_cells(side: int, grid_size: int, device=None) -> torch.Tensor:
 
 def read_at_pixels(maps: torch.Tensor, pixels: torch.Tensor, resolution: int) -> torch.Tensor:
     """maps C x S x S covering an R x R image, read bilinearly at image pixels (N x 2, u
-    column and v row, pixel centres at integers): N x C."""
+    column and v row, pixel centres at integers): N x C. Location j is taken to cover pixels
+    R/S j to R/S (j + 1) - 1, as the full stem's max-pools make it (and as the grid cells'
+    pooling assumes); the strided stem's stride-2 convolutions centre it 1.5 px earlier."""
     grid = (pixels + 0.5) / resolution * 2.0 - 1.0  # grid_sample's [-1, 1] spans the image's edges
     sampled = nn.functional.grid_sample(maps[None], grid[None, None].to(maps.dtype), mode="bilinear",
                                         padding_mode="border", align_corners=False)

@@ -353,7 +353,9 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
     for cell, split in cells:
         splits_of.setdefault(cell, set()).add(split)
     summary = []
-    for (cell, split), runs in cells.items():
+    # A cell's splits side by side, in the order the cells first appear.
+    order = {cell: index for index, cell in reversed(list(enumerate(cell for cell, _ in cells)))}
+    for (cell, split), runs in sorted(cells.items(), key=lambda item: (order[item[0][0]], item[0][1])):
         passed = 0
         for r in sorted(runs, key=lambda r: r["seed"]):
             final = r["final"]

@@ -77,7 +77,7 @@ class TrainConfig:
             raise UserError(f"robot_demo_fraction is a fraction of meta-batches, 0 to 1; got {self.robot_demo_fraction}")
         if self.robot_demo_fraction and self.support_domain == "robot":
             raise UserError("robot_demo_fraction mixes robot demos into a method trained on human videos; this "
-                            "method trains on robot demos already")
+                            "run's support_domain is robot already")
         if self.pretrain_matching_steps < 0:
             raise UserError(f"pretrain_matching_steps must be at least 0, got {self.pretrain_matching_steps}")
         for name in ("iterations", "batch", "save_every", "validation_pairs", "pretrain_batch"):
