@@ -84,3 +84,13 @@ def test_bad_launches_are_one_line_and_exit_2(tmp_path, monkeypatch, capsys, env
     error = capsys.readouterr().err.strip()
     assert code == 2 and message in error and "\n" not in error
     assert not (tmp_path / "run").exists()
+
+
+def test_a_rank_s_share_of_a_meta_batch_keeps_its_tasks_bin_labels():
+    from learned.data.task_data import random_meta_batch
+    from learned.training.distributed import batch_part
+
+    batch = random_meta_batch(4, 32, seed=0)
+    part = batch_part(batch, slice(2, 4))
+    for name in ("query_cells", "query_attributes", "support_cells", "support_attributes", "query_pixels", "support_pixels"):
+        assert torch.equal(getattr(part.bins, name), getattr(batch.bins, name)[2:4]), name

@@ -179,4 +179,5 @@ def batch_part(batch, tasks: slice):
     return MetaBatch(support=batch.support[tasks], query=batch.query[tasks], place_W=batch.place_W[tasks],
                      cell_index=batch.cell_index[tasks],
                      support_labels=None if labels is None else SupportLabels(labels.place_W[tasks], labels.target_cell[tasks]),
-                     query_demo=None if batch.query_demo is None else batch.query_demo[tasks])
+                     query_demo=None if batch.query_demo is None else batch.query_demo[tasks],
+                     bins=None if batch.bins is None else batch.bins.tasks(tasks))
