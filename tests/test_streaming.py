@@ -52,7 +52,7 @@ def test_moving_a_batch_to_a_device_moves_every_tensor_in_it():
 
     batch = random_meta_batch(2, 16)
     moved = to_device(batch, "meta")
-    assert len(tensors(moved)) == len(tensors(batch)) == 11  # 5 of the batch, 2 of its labels, 4 of its bins
+    assert len(tensors(moved)) == len(tensors(batch)) == 13  # 5 of the batch, 2 of its labels, 6 of its bins (cells, attributes, pixels)
     assert all(t.device.type == "meta" for t in tensors(moved))
     assert [t.shape for t in tensors(moved)] == [t.shape for t in tensors(batch)]
     assert to_device(random_meta_batch(2, 16, labels=False), "meta").bins is None
