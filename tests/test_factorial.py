@@ -445,6 +445,8 @@ def test_the_factorial_names_the_stem_and_arrival_switches():
     assert switches_of({"attribute_supervision": 3.0, "attribute_reading": "location"}) == [
         "attribute supervision 3 at each location (auxiliary)"]
     assert switches_of({"attribute_supervision": 3.0, "attribute_reading": "cell"}) == ["attribute supervision 3 (auxiliary)"]
+    assert switches_of({"attribute_supervision": 3.0, "attribute_reading": "centre"}) == [
+        "attribute supervision 3 at each bin's centre (auxiliary)"]
     assert switches_of({"appearance_matching": 1.0, "matching_reads_hue": True}) == [
         "appearance matching 1 with the hue histograms (auxiliary)"]
 

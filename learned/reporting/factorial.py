@@ -50,7 +50,7 @@ def switches_of(model: dict) -> list[str]:
         hue = " with the hue histograms" if model.get("matching_reads_hue") else ""
         switches.append(f"appearance matching {model['appearance_matching']:g}{hue} (auxiliary)")
     if model.get("attribute_supervision"):
-        where = " at each location" if model.get("attribute_reading", "cell") == "location" else ""
+        where = {"location": " at each location", "centre": " at each bin's centre"}.get(model.get("attribute_reading", "cell"), "")
         switches.append(f"attribute supervision {model['attribute_supervision']:g}{where} (auxiliary)")
     if model.get("arrival_supervision"):
         switches.append(f"arrival supervision {model['arrival_supervision']:g} (auxiliary)")
