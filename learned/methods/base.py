@@ -56,17 +56,13 @@ class BinLabels:
     query_pixels: torch.Tensor | None = None  # B x N x 2, float (-1 where the cell is -1)
     support_pixels: torch.Tensor | None = None
 
-    def tasks(self, tasks: slice) -> BinLabels:
-        """The rows of `tasks` (a rank's share of the meta-batch)."""
+    def tasks(self, tasks: slice | int) -> BinLabels:
+        """The rows of `tasks` (a rank's share of the meta-batch), or one task's row."""
         values = (getattr(self, field.name) for field in dataclasses.fields(self))
         return BinLabels(*(None if value is None else value[tasks] for value in values))
 
     def task(self, index: int) -> BinLabels:
-        def row(pixels):
-            return None if pixels is None else pixels[index]
-
-        return BinLabels(self.query_cells[index], self.query_attributes[index], self.support_cells[index],
-                         self.support_attributes[index], row(self.query_pixels), row(self.support_pixels))
+        return self.tasks(index)
 
 
 @dataclasses.dataclass

@@ -345,17 +345,13 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
                 "does not read: each scene holds two values of each)" if with_attributes else "") + ".", "",
              "| " + " | ".join(header + ["reads the demo"]) + " |", "|" + "---|" * (len(header) + 1)]
     # A cell scored on two test splits (human demos on test1, robot demos on test3) counts its
-    # seeds on each split apart.
-    cells: dict[tuple, list[dict]] = {}
+    # seeds on each split apart; the cells in the order they first appear, each split beside the other.
+    cells: dict[tuple, dict[str, list[dict]]] = {}
     for r in scored:
-        cells.setdefault((cell_of(r), r["final"]["split"]), []).append(r)
-    splits_of: dict[tuple, set] = {}
-    for cell, split in cells:
-        splits_of.setdefault(cell, set()).add(split)
+        cells.setdefault(cell_of(r), {}).setdefault(r["final"]["split"], []).append(r)
     summary = []
-    # A cell's splits side by side, in the order the cells first appear.
-    order = {cell: index for index, cell in reversed(list(enumerate(cell for cell, _ in cells)))}
-    for (cell, split), runs in sorted(cells.items(), key=lambda item: (order[item[0][0]], item[0][1])):
+    groups = [(split, runs, len(splits)) for splits in cells.values() for split, runs in sorted(splits.items())]
+    for split, runs, split_count in groups:
         passed = 0
         for r in sorted(runs, key=lambda r: r["seed"]):
             final = r["final"]
@@ -380,7 +376,7 @@ def final_markdown(records: list[dict], floors: list[dict]) -> str:
                          f"{own:.1f} [{100 * low:.0f}-{100 * high:.0f}] | {swapped:.1f} | {own - swapped:+.1f} | "
                          f"{shown_floor} | {versus} | " + "".join(f"{cell} | " for cell in extra)
                          + f"{'yes' if reads else 'no'} |")
-        on = f" on {split}" if len(splits_of[cell]) > 1 else ""
+        on = f" on {split}" if split_count > 1 else ""
         summary.append(f"- {_cell_name(runs[0])}{on}: {passed} of {len(runs)} seeds read the demo.")
     return "\n".join(lines + [""] + summary)
 

@@ -283,9 +283,10 @@ def _train_run(spec: RunSpec, out: Path, resume: bool, device: str | None, data:
     if not data.has_demo[train_config.support_domain].any():
         raise UserError(f"{spec.method} trains on {train_config.support_domain} demos; the data has none")
     if train_config.robot_demo_fraction:
-        if model.needs_demo_actions or train_config.support_domain == "robot":
+        # (A robot support domain is refused by TrainConfig; a config file can still set MIL's to human.)
+        if model.needs_demo_actions:
             raise UserError(f"robot_demo_fraction mixes robot demos into a method trained on human videos; "
-                            f"{spec.method} trains on robot demos (support_domain {train_config.support_domain})")
+                            f"{spec.method} trains on robot demos, whose actions its inner loss clones")
         if streaming:
             raise UserError("robot_demo_fraction draws each meta-batch's domain from the split in memory: use it "
                             "with loader_workers 0")
